@@ -1,0 +1,155 @@
+"""Run metrics from the true state: connectivity, distances, errors (pure numpy/scipy).
+
+Per tick: the Fiedler value lambda_2 of the proximity graph's Laplacian
+(d <= R_s, the same pairs the sensor sees), whether the graph is connected,
+the minimum pair, obstacle and boundary distances, the task error (formation:
+sum over desired edges of |q_i - q_j - c_ij|^2; rendezvous: max |p_i - p*|)
+and, for rendezvous, the largest heading error |theta_i - theta*|.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from tether_core.geometry import FloatArray, norms, wrap_angles
+
+# Above this many agents a dense eigensolve per tick costs more than the run;
+# connectivity is then still exact (graph components) and lambda_2 is NaN.
+DENSE_FIEDLER_MAX = 1000
+
+
+def fiedler_value(n: int, pi: np.ndarray, pj: np.ndarray) -> float:
+    """lambda_2 of the Laplacian of the graph with directed pairs (pi, pj) listed both ways."""
+    if n < 2:
+        return 0.0
+    if n > DENSE_FIEDLER_MAX:
+        return float("nan")
+    lap = np.zeros((n, n))
+    lap[pi, pj] = -1.0
+    lap[np.arange(n), np.arange(n)] = -lap.sum(axis=1)
+    return float(np.linalg.eigvalsh(lap)[1])
+
+
+def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
+    """Whether the graph is connected, by its components (exact, unlike lambda_2 > 0 in floats)."""
+    if n < 2:
+        return True
+    graph = coo_matrix((np.ones(len(pi)), (pi, pj)), shape=(n, n))
+    count, _ = connected_components(graph, directed=False)
+    return bool(count == 1)
+
+
+def min_pair_distance(positions: FloatArray) -> float:
+    """Smallest distance between two agents (inf for a single agent)."""
+    if len(positions) < 2:
+        return float("inf")
+    d, _ = cKDTree(positions).query(positions, k=2)
+    return float(d[:, 1].min())
+
+
+def min_obstacle_distance(positions: FloatArray, obstacles: FloatArray) -> float:
+    """Smallest agent-obstacle distance (inf without obstacles)."""
+    if len(obstacles) == 0:
+        return float("inf")
+    d, _ = cKDTree(obstacles).query(positions, k=1)
+    return float(np.min(d))
+
+
+@dataclass(frozen=True)
+class TaskError:
+    """How far a state is from the task's goal; built once per run from the scenario."""
+
+    kind: str
+    edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.intp))
+    offsets: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # c_ij per edge
+    goal: FloatArray = field(default_factory=lambda: np.zeros(2))
+    goal_heading: float = 0.0
+
+    def error(self, pose: FloatArray) -> float:
+        """Formation: sum of squared edge errors; rendezvous: max distance to the goal."""
+        if self.kind == "formation":
+            e = pose[self.edges[:, 0], :2] - pose[self.edges[:, 1], :2] - self.offsets
+            return float((e * e).sum())
+        return float(norms(pose[:, :2] - self.goal).max())
+
+    def heading_errors(self, pose: FloatArray) -> FloatArray:
+        """Per agent wrap(theta_i - theta*) (rendezvous); zeros for formation."""
+        if self.kind == "formation":
+            return np.zeros(len(pose))
+        return wrap_angles(pose[:, 2] - self.goal_heading)
+
+
+SERIES = (
+    "fiedler",
+    "connected",
+    "min_pair_distance",
+    "min_obstacle_distance",
+    "min_boundary_distance",
+    "error",
+    "heading_error",
+    "edges_broken",
+)
+
+
+@dataclass
+class MetricSeries:
+    """The per-tick metrics of a run, appended as the world steps."""
+
+    rows: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in SERIES})
+
+    def append(self, **values: float) -> None:
+        for key in SERIES:
+            self.rows[key].append(values[key])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v, dtype=np.float64) for k, v in self.rows.items()}
+
+
+def convergence_time(t: FloatArray, error: FloatArray, tolerance: float) -> float | None:
+    """The first time from which the error stays below ``tolerance`` to the end, or None."""
+    above = np.flatnonzero(error >= tolerance)
+    if len(above) == 0:
+        return float(t[0])
+    if above[-1] == len(error) - 1:
+        return None
+    return float(t[above[-1] + 1])
+
+
+def _finite(x: float) -> float | None:
+    """JSON has no inf or NaN: report them as null."""
+    return float(x) if np.isfinite(x) else None
+
+
+def summarize(
+    t: FloatArray,
+    series: dict[str, np.ndarray],
+    final_heading_errors: FloatArray,
+    tolerance: float,
+    kind: str,
+) -> dict[str, object]:
+    """metrics.json's quantities (DESIGN.md) from the series of a run."""
+    fiedler = series["fiedler"]
+    final_error = float(series["error"][-1])
+    out: dict[str, object] = {
+        "ticks": len(t) - 1,
+        "sim_time": float(t[-1]),
+        "fiedler_min": _finite(float(np.nanmin(fiedler))) if np.any(np.isfinite(fiedler)) else None,
+        "connected_throughout": bool(np.all(series["connected"] > 0)),
+        "edges_broken": int(series["edges_broken"][-1]),
+        "min_pair_distance": _finite(float(series["min_pair_distance"].min())),
+        "min_obstacle_distance": _finite(float(series["min_obstacle_distance"].min())),
+        "min_boundary_distance": float(series["min_boundary_distance"].min()),
+        "final_error": final_error,
+        "tolerance": tolerance,
+        "converged": final_error < tolerance,
+        "convergence_time": convergence_time(t, series["error"], tolerance),
+    }
+    if kind == "rendezvous":
+        out["final_heading_error"] = float(np.abs(final_heading_errors).max())
+        out["final_heading_errors"] = [float(x) for x in final_heading_errors]
+    return out

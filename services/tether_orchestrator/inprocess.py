@@ -1,0 +1,93 @@
+"""The in-process reference run: the world's simulation and every agent's controller in
+one process, with no bus. The distributed run is checked against it bit for bit."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tether_core.controllers import make_controller
+from tether_world.rundir import RunDirectory
+from tether_world.simulation import Event, Simulation
+
+if TYPE_CHECKING:
+    from tether_schemas.scenario import Scenario
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class RunOutcome:
+    """How a run ended, and its metrics.json."""
+
+    status: str  # "completed" or "interrupted"
+    metrics: dict[str, Any]
+
+
+def _pace(start: float, tick: int, dt: float, realtime: float) -> None:
+    """With realtime r > 0, keep simulated time at r times wall-clock time."""
+    if realtime > 0:
+        ahead = start + tick * dt / realtime - time.perf_counter()
+        if ahead > 0:
+            time.sleep(ahead)
+
+
+def run_inprocess(
+    scenario: Scenario,
+    run: RunDirectory | None = None,
+    progress: Progress | None = None,
+) -> tuple[Simulation, RunOutcome]:
+    """Run ``scenario`` to its last tick (or Ctrl-C); write ``run`` if given."""
+    sim = Simulation(scenario)
+    controllers = [make_controller(scenario, a) for a in sim.agent_ids]
+
+    def emit(event: Event) -> None:
+        if run is not None:
+            run.event(event)
+
+    if run is not None:
+        run.write_scenario(scenario)
+    emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "inprocess"})
+    status = "completed"
+    started = time.perf_counter()
+    try:
+        while not sim.done:
+            readings = sim.readings()
+            commands = [c.step(r) for c, r in zip(controllers, readings, strict=True)]
+            control = np.array([c.control for c in commands], dtype=np.float64)
+            phi = np.array([c.phi for c in commands], dtype=np.float64)
+            for event in sim.step(control, phi):
+                emit(event)
+            if progress is not None:
+                progress(sim.tick, sim.ticks)
+            _pace(started, sim.tick, sim.dt, scenario.time.realtime)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    wall = time.perf_counter() - started
+    metrics = finish_metrics(sim, wall, status, mode="inprocess")
+    emit({"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status})
+    if run is not None:
+        run.write_arrays(sim.trajectory(), sim.series.arrays() | {"t": sim.trajectory()["t"]})
+        run.write_metrics(metrics)
+        run.close()
+    return sim, RunOutcome(status, metrics)
+
+
+def finish_metrics(sim: Simulation, wall: float, status: str, mode: str) -> dict[str, Any]:
+    """metrics.json: the task quantities plus how the run went."""
+    metrics = sim.metrics()
+    metrics.update(
+        status=status,
+        mode=mode,
+        scenario=sim.scenario.name,
+        seed=sim.scenario.seed,
+        agents=sim.n,
+        wall_time_s=wall,
+        ticks_per_s=sim.tick / wall if wall > 0 else 0.0,
+        missed_deadlines=0,
+    )
+    return metrics

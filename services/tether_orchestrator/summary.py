@@ -1,0 +1,82 @@
+"""The one-screen summary printed at the end of `tether run`, and the progress bar."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from tether_orchestrator.inprocess import Progress as ProgressFn
+
+
+@contextmanager
+def progress_bar(label: str, enabled: bool) -> Iterator[ProgressFn | None]:
+    """A tick progress bar on stderr when it is a terminal; nothing otherwise."""
+    if not enabled or not sys.stderr.isatty():
+        yield None
+        return
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("tick {task.completed:.0f}/{task.total:.0f}"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(label, total=None)
+
+        def update(tick: int, total: int) -> None:
+            bar.update(task, completed=tick, total=total)
+
+        yield update
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}{unit}"
+    return f"{value}{unit}"
+
+
+def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = None) -> None:
+    """What a user needs to know about the run, on one screen."""
+    console = console or Console()
+    table = Table(title=f"{metrics['scenario']} ({metrics['mode']}, {metrics['status']})",
+                  show_header=False)
+    table.add_column(style="bold")
+    table.add_column()
+    rows = [
+        ("agents", _fmt(metrics["agents"])),
+        ("ticks", f"{metrics['ticks']} ({_fmt(metrics['sim_time'], ' s')} simulated)"),
+        ("wall time", f"{_fmt(metrics['wall_time_s'], ' s', 3)} "
+                      f"({_fmt(metrics['ticks_per_s'], ' ticks/s', 4)})"),
+        ("Fiedler value min", _fmt(metrics["fiedler_min"])),
+        ("connected throughout", _fmt(metrics["connected_throughout"])),
+        ("edges broken", _fmt(metrics["edges_broken"])),
+        ("min pair distance", _fmt(metrics["min_pair_distance"], " m")),
+        ("min obstacle distance", _fmt(metrics["min_obstacle_distance"], " m")),
+        ("min boundary distance", _fmt(metrics["min_boundary_distance"], " m")),
+        ("final error", f"{_fmt(metrics['final_error'])} (tolerance {_fmt(metrics['tolerance'])})"),
+        ("converged", _fmt(metrics["converged"])
+         + (f" (from t = {_fmt(metrics['convergence_time'], ' s')})"
+            if metrics["convergence_time"] is not None else "")),
+    ]
+    if "final_heading_error" in metrics:
+        rows.append(("final heading error", _fmt(metrics["final_heading_error"], " rad")))
+    if metrics.get("missed_deadlines"):
+        rows.append(("missed deadlines", _fmt(metrics["missed_deadlines"])))
+    for key, value in rows:
+        table.add_row(key, value)
+    console.print(table)
+    console.print(f"Run directory: {out}")
+    rrd = out / "recording.rrd"
+    if rrd.exists():
+        console.print(f"Open it in the Rerun viewer: tether view {out}   (or: rerun {rrd})")

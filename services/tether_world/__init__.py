@@ -1,0 +1,1 @@
+"""The world service: true state, sensing, integration, clock, and the run directory."""

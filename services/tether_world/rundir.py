@@ -1,0 +1,84 @@
+"""The run directory of DESIGN.md: scenario.json, trajectory.npz, metrics.json,
+metrics.npz (the per-tick series), events.jsonl (and recording.rrd, from the recorder).
+
+Events are appended and flushed as they happen, so a crash leaves every event
+up to it on disk; the arrays are written when the run ends, however it ends.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
+
+import numpy as np
+
+from tether_core.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from tether_schemas.scenario import Scenario
+
+RUN_FILES = ("scenario.json", "trajectory.npz", "metrics.json", "metrics.npz", "events.jsonl")
+
+
+def _jsonable(value: Any) -> Any:
+    """JSON has no NaN or inf: write them as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+class RunDirectory:
+    """One run's folder. Create it with :meth:`create`; close it with :meth:`finish`."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._events: IO[str] | None = None
+
+    @classmethod
+    def create(cls, path: Path, *, force: bool = False) -> RunDirectory:
+        """Make the folder; refuse one that already holds a run unless ``force``."""
+        if path.exists() and not path.is_dir():
+            raise ScenarioError(f"--out {path} exists and is not a directory.")
+        if not force and any((path / f).exists() for f in RUN_FILES):
+            raise ScenarioError(
+                f"--out {path} already holds a run; choose another folder or pass --force."
+            )
+        path.mkdir(parents=True, exist_ok=True)
+        run = cls(path)
+        run._events = (path / "events.jsonl").open("w", encoding="utf-8")
+        return run
+
+    def write_scenario(self, scenario: Scenario) -> None:
+        """The resolved scenario: every default filled, every start resolved."""
+        text = json.dumps(scenario.model_dump(mode="json"), indent=2)
+        (self.path / "scenario.json").write_text(text + "\n", encoding="utf-8")
+
+    def event(self, event: dict[str, Any]) -> None:
+        """Append one event line and flush it to the OS, so a crash cannot lose it."""
+        assert self._events is not None, "the run directory is closed"
+        self._events.write(json.dumps(_jsonable(event), sort_keys=True) + "\n")
+        self._events.flush()
+
+    def write_arrays(self, trajectory: dict[str, np.ndarray], series: dict[str, np.ndarray]) -> None:
+        """trajectory.npz and metrics.npz, written to a temporary name and renamed (atomic)."""
+        for name, arrays in (("trajectory.npz", trajectory), ("metrics.npz", series)):
+            tmp = self.path / f".{name}.tmp"
+            with tmp.open("wb") as f:
+                np.savez(f, **arrays)  # type: ignore[arg-type]
+            os.replace(tmp, self.path / name)
+
+    def write_metrics(self, metrics: dict[str, Any]) -> None:
+        text = json.dumps(_jsonable(metrics), indent=2, sort_keys=True)
+        (self.path / "metrics.json").write_text(text + "\n", encoding="utf-8")
+
+    def close(self) -> None:
+        if self._events is not None:
+            self._events.close()
+            self._events = None

@@ -1,0 +1,169 @@
+"""The world's state machine: sense, integrate, measure. Shared by the world service and
+the in-process runner, so both produce the same trajectory bit for bit.
+
+Tick k: :meth:`Simulation.readings` gives every agent's reading of state k;
+:meth:`Simulation.step` takes the commands for tick k (one row per agent, in
+agent order), integrates to state k+1, measures it and returns the events it
+caused (formation or initial edges leaving the sensing radius, and coming back).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tether_core.dynamics import euler_step
+from tether_core.errors import SimulationError
+from tether_core.geometry import FloatArray, norms
+from tether_core.metrics import (
+    MetricSeries,
+    TaskError,
+    fiedler_value,
+    is_connected,
+    min_obstacle_distance,
+    min_pair_distance,
+    summarize,
+)
+from tether_core.sensing import SensorModel, SensorReading
+
+if TYPE_CHECKING:
+    from tether_schemas.scenario import Scenario
+
+Event = dict[str, Any]
+
+
+def task_error_for(scenario: Scenario) -> TaskError:
+    """The error measure of the scenario's task, with agent ids turned into indices."""
+    task = scenario.task
+    if task.kind == "formation":
+        index = {a: k for k, a in enumerate(scenario.agent_ids)}
+        edges = np.array([[index[a], index[b]] for a, b in task.edges], dtype=np.intp)
+        offsets = np.array(
+            [[task.shape[a][0] - task.shape[b][0], task.shape[a][1] - task.shape[b][1]]
+             for a, b in task.edges],
+            dtype=np.float64,
+        )
+        return TaskError("formation", edges.reshape(-1, 2), offsets.reshape(-1, 2))
+    return TaskError("rendezvous", goal=np.array(task.goal, dtype=np.float64),
+                     goal_heading=task.goal_heading)
+
+
+class Simulation:
+    """True state and history of one run."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.agent_ids = scenario.agent_ids
+        informed = set(scenario.task.informed) if scenario.task.kind == "rendezvous" else set()
+        self.sensor = SensorModel(
+            agent_ids=self.agent_ids,
+            workspace_radius=scenario.world.workspace_radius,
+            sensing_radius=scenario.world.sensing_radius,
+            obstacles=np.array(scenario.world.obstacles, dtype=np.float64).reshape(-1, 2),
+            informed=tuple(a in informed for a in self.agent_ids),
+        )
+        self.unicycle = np.array([a.dynamics == "unicycle" for a in scenario.agents])
+        self.dt = scenario.time.dt
+        self.ticks = scenario.time.ticks
+        self.tick = 0
+        self.pose: FloatArray = scenario.starts_array()
+        self.poses: list[FloatArray] = [self.pose]
+        self.controls: list[FloatArray] = []
+        self.phis: list[FloatArray] = []
+        self.task_error = task_error_for(scenario)
+        self.series = MetricSeries()
+        self._pairs = self.sensor.neighbor_pairs(self.pose[:, :2])
+        self.watched = self._watched_edges()
+        self.edge_up = np.ones(len(self.watched), dtype=bool)
+        self.broken_ever = np.zeros(len(self.watched), dtype=bool)
+        self._measure()
+
+    @property
+    def n(self) -> int:
+        return len(self.agent_ids)
+
+    @property
+    def t(self) -> float:
+        """Simulated time of the current state; k * dt, never accumulated."""
+        return self.tick * self.dt
+
+    @property
+    def done(self) -> bool:
+        return self.tick >= self.ticks
+
+    def readings(self) -> list[SensorReading]:
+        """Every agent's reading of the current state."""
+        return self.sensor.read(self.tick, self.t, self.pose, pairs=self._pairs)
+
+    def step(self, control: FloatArray, phi: FloatArray | None = None) -> list[Event]:
+        """Apply tick k's commands (N, 2) in agent order; return the events of state k+1."""
+        if self.done:
+            raise SimulationError(f"The run already has all its {self.ticks} ticks.")
+        control = np.asarray(control, dtype=np.float64)
+        if control.shape != (self.n, 2) or not np.all(np.isfinite(control)):
+            raise SimulationError(
+                f"Tick {self.tick}: the commands must be {self.n} finite pairs, got shape "
+                f"{control.shape}."
+            )
+        self.pose = euler_step(self.pose, control, self.unicycle, self.dt)
+        self.controls.append(control)
+        self.phis.append(np.full(self.n, np.nan) if phi is None else np.asarray(phi, float))
+        self.poses.append(self.pose)
+        self.tick += 1
+        self._pairs = self.sensor.neighbor_pairs(self.pose[:, :2])
+        return self._measure()
+
+    def _watched_edges(self) -> np.ndarray:
+        """Formation edges, or for rendezvous the proximity edges at the start (i < j)."""
+        if self.task_error.kind == "formation":
+            return np.sort(self.task_error.edges, axis=1)
+        pi, pj = self._pairs
+        upper = pi < pj
+        return np.stack([pi[upper], pj[upper]], axis=1).reshape(-1, 2)
+
+    def _measure(self) -> list[Event]:
+        pos = self.pose[:, :2]
+        pi, pj = self._pairs
+        w = self.watched
+        d = norms(pos[w[:, 1]] - pos[w[:, 0]]) if len(w) else np.zeros(0)
+        up = d <= self.sensor.sensing_radius
+        events: list[Event] = []
+        for k in np.flatnonzero(up != self.edge_up):
+            kind = "edge_break" if self.edge_up[k] else "edge_restore"
+            a, b = self.agent_ids[w[k, 0]], self.agent_ids[w[k, 1]]
+            events.append({"tick": self.tick, "t": self.t, "kind": kind, "agents": [a, b],
+                           "distance": float(d[k])})
+        self.edge_up = up
+        self.broken_ever |= ~up
+        heading = self.task_error.heading_errors(self.pose)
+        self.series.append(
+            fiedler=fiedler_value(self.n, pi, pj),
+            connected=float(is_connected(self.n, pi, pj)),
+            min_pair_distance=min_pair_distance(pos),
+            min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles),
+            min_boundary_distance=float(self.sensor.workspace_radius - norms(pos).max()),
+            error=self.task_error.error(self.pose),
+            heading_error=float(np.abs(heading).max()) if len(heading) else 0.0,
+            edges_broken=float(self.broken_ever.sum()),
+        )
+        return events
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """trajectory.npz's arrays (DESIGN.md), for the ticks run so far."""
+        t = np.arange(self.tick + 1, dtype=np.float64) * self.dt
+        return {
+            "t": t,
+            "pose": np.stack(self.poses),
+            "control": np.stack(self.controls) if self.controls else np.zeros((0, self.n, 2)),
+            "phi": np.stack(self.phis) if self.phis else np.zeros((0, self.n)),
+            "agent_ids": np.array(self.agent_ids, dtype=str),
+        }
+
+    def metrics(self) -> dict[str, object]:
+        """metrics.json's task quantities for the ticks run so far."""
+        t = np.arange(self.tick + 1, dtype=np.float64) * self.dt
+        tolerance = float(self.scenario.task.tolerance)
+        heading = self.task_error.heading_errors(self.pose)
+        return summarize(t, self.series.arrays(), heading, tolerance, self.task_error.kind)
+
