@@ -19,8 +19,8 @@
 #   does not get there in 50 s; K = 1.4 is faster but rings at lambda_max.
 # - The start: the shape rotated at random, shrunk to 0.8, with N(0, 0.25 m)
 #   noise per agent, shifted to (-3, -2); redrawn until every desired edge is
-#   shorter than 1.6 m and every pair is farther than delta_1 (seed 0 of
-#   scenarios/make_uf_start.py). The obstacles sit
+#   shorter than 1.6 m and every pair is farther than delta_1
+#   (`python scenarios/make_uf_start.py 0` prints it). The obstacles sit
 #   on the way from the start to where the formation settles.
 name: uf_formation
 seed: 0
@@ -67,6 +67,8 @@ task:
     [f1, f2], [f1, f7], [f2, f3], [f2, f7], [f3, f4], [f3, f5],
     [f3, f7], [f4, f5], [f5, f6], [f7, f8]
   ]
+# Used only by `tether sweep` (random starts per seed) and for agents without a start.
+placement: {kind: random, center: [-1.0, -0.5], radius: 3.5}
 agents:
   - {id: u0, dynamics: single_integrator, start: [-2.0983, -3.5351]}
   - {id: u1, dynamics: single_integrator, start: [-1.7188, -3.2040]}

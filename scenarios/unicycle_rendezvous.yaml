@@ -44,6 +44,8 @@ task:
   connectivity_buffer: 0.4
   tolerance: 0.05
   heading_mode: paper
+# Used only by `tether sweep` (random starts per seed) and for agents without a start.
+placement: {kind: random, center: [0.0, 0.0], radius: 4.0}
 agents:
   - {id: r0, dynamics: unicycle, start: [2.6798, 1.7390, -2.1958]}
   - {id: r1, dynamics: unicycle, start: [1.2339, 0.6234, -0.1118]}

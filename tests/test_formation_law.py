@@ -62,7 +62,7 @@ def test_gradient_matches_finite_differences(world) -> None:  # type: ignore[no-
     # A formation neighbour at or past R_s makes phi = 1 flat; the kink at R_s itself
     # (slope -2/delta2 on one side, 0 on the other) has no derivative to compare.
     assume(np.all(np.abs(dists - RS) > 1e-5))
-    phi, grad = formation_phi(reading_for(me, others, obstacles, workspace_radius=RW), p)
+    _phi, grad = formation_phi(reading_for(me, others, obstacles, workspace_radius=RW), p)
     fd = central_difference(lambda x: phi_at(x, others, obstacles, p), me)
     np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
 
@@ -106,7 +106,7 @@ def test_phi_is_one_where_a_constraint_is_touched(case: str) -> None:
         me = np.array([RW, 0.0])
         others = me + np.array([[-1.0, 0.0]])
     p = params({"a1": (0.5, 0.5)})
-    phi, grad = formation_phi(reading_for(me, others, obstacles, workspace_radius=rw), p)
+    phi, _grad = formation_phi(reading_for(me, others, obstacles, workspace_radius=rw), p)
     assert phi == 1.0
     u, _ = formation_control(reading_for(me, others, obstacles, workspace_radius=rw), p)
     assert np.all(np.isfinite(u))

@@ -36,10 +36,13 @@ def test_dipolar_gradient(x: float, y: float, alpha: float, goal_heading: float)
     assume(r < RW - 1e-4 and abs(r - (RW - D1)) > 1e-5)
     p = params(True, alpha=alpha, heading=goal_heading)
 
-    def phi(q: np.ndarray) -> float:
-        return dipolar_phi(reading_for(q, np.zeros((0, 2)), workspace_radius=RW, informed=True), p)[0]
+    def alone(q: np.ndarray):  # type: ignore[no-untyped-def]
+        return reading_for(q, np.zeros((0, 2)), workspace_radius=RW, informed=True)
 
-    value, grad = dipolar_phi(reading_for(me, np.zeros((0, 2)), workspace_radius=RW, informed=True), p)
+    def phi(q: np.ndarray) -> float:
+        return dipolar_phi(alone(q), p)[0]
+
+    value, grad = dipolar_phi(alone(me), p)
     assert 0.0 <= value <= 1.0
     np.testing.assert_allclose(grad, central_difference(phi, me), rtol=1e-4, atol=1e-6)
 

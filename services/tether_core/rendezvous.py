@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tether_core.barriers import collision, connectivity, product_with_gradient
+from tether_core.barriers import connectivity, product_with_gradient
 from tether_core.formation import boundary_factor
 from tether_core.geometry import FloatArray, norms, wrap_angle
 from tether_core.navigation import phi_and_gradient
@@ -162,7 +162,8 @@ def _arrival_blend(reading: SensorReading, p: RendezvousParams, theta_d: float) 
         assert reading.position is not None
         dx = float(reading.position[0]) - p.goal[0]
         dy = float(reading.position[1]) - p.goal[1]
-        distance, scale, target = math.sqrt(dx * dx + dy * dy), 0.5 * math.sqrt(p.epsilon), p.goal_heading
+        distance = math.sqrt(dx * dx + dy * dy)
+        scale, target = 0.5 * math.sqrt(p.epsilon), p.goal_heading
     else:
         rel = reading.neighbor_rel
         if len(rel) == 0:

@@ -13,7 +13,7 @@ agrees to the last bit with the distances the controllers compute.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -49,6 +49,7 @@ class SensorModel:
     sensing_radius: float
     obstacles: FloatArray  # (M, 2)
     informed: tuple[bool, ...]
+    _obstacle_tree: cKDTree | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         tree = cKDTree(self.obstacles) if len(self.obstacles) else None
@@ -117,7 +118,7 @@ class SensorModel:
         return out
 
     def _obstacles_near(self, positions: FloatArray) -> list[FloatArray]:
-        tree = getattr(self, "_obstacle_tree")
+        tree = self._obstacle_tree
         if tree is None:
             return [np.zeros((0, 2)) for _ in range(len(positions))]
         lists = tree.query_ball_point(positions, self.sensing_radius * (1.0 + _TREE_SLACK))

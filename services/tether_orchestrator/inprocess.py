@@ -5,27 +5,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tether_core.controllers import make_controller
 from tether_world.rundir import RunDirectory
-from tether_world.simulation import Event, Simulation
+from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
 
 Progress = Callable[[int, int], None]
-
-
-@dataclass
-class RunOutcome:
-    """How a run ended, and its metrics.json."""
-
-    status: str  # "completed" or "interrupted"
-    metrics: dict[str, Any]
 
 
 def _pace(start: float, tick: int, dt: float, realtime: float) -> None:
@@ -76,18 +67,3 @@ def run_inprocess(
         run.close()
     return sim, RunOutcome(status, metrics)
 
-
-def finish_metrics(sim: Simulation, wall: float, status: str, mode: str) -> dict[str, Any]:
-    """metrics.json: the task quantities plus how the run went."""
-    metrics = sim.metrics()
-    metrics.update(
-        status=status,
-        mode=mode,
-        scenario=sim.scenario.name,
-        seed=sim.scenario.seed,
-        agents=sim.n,
-        wall_time_s=wall,
-        ticks_per_s=sim.tick / wall if wall > 0 else 0.0,
-        missed_deadlines=0,
-    )
-    return metrics

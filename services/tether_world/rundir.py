@@ -55,6 +55,15 @@ class RunDirectory:
         run._events = (path / "events.jsonl").open("w", encoding="utf-8")
         return run
 
+    @classmethod
+    def open(cls, path: Path) -> RunDirectory:
+        """Reopen a folder made by :meth:`create` (by another process), appending events."""
+        if not path.is_dir():
+            raise ScenarioError(f"--out {path} is not a directory.")
+        run = cls(path)
+        run._events = (path / "events.jsonl").open("a", encoding="utf-8")
+        return run
+
     def write_scenario(self, scenario: Scenario) -> None:
         """The resolved scenario: every default filled, every start resolved."""
         text = json.dumps(scenario.model_dump(mode="json"), indent=2)
@@ -66,7 +75,9 @@ class RunDirectory:
         self._events.write(json.dumps(_jsonable(event), sort_keys=True) + "\n")
         self._events.flush()
 
-    def write_arrays(self, trajectory: dict[str, np.ndarray], series: dict[str, np.ndarray]) -> None:
+    def write_arrays(
+        self, trajectory: dict[str, np.ndarray], series: dict[str, np.ndarray]
+    ) -> None:
         """trajectory.npz and metrics.npz, written to a temporary name and renamed (atomic)."""
         for name, arrays in (("trajectory.npz", trajectory), ("metrics.npz", series)):
             tmp = self.path / f".{name}.tmp"

@@ -9,6 +9,7 @@ caused (formation or initial edges leaving the sensing radius, and coming back).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -167,3 +168,27 @@ class Simulation:
         heading = self.task_error.heading_errors(self.pose)
         return summarize(t, self.series.arrays(), heading, tolerance, self.task_error.kind)
 
+
+
+@dataclass
+class RunOutcome:
+    """How a run ended ("completed", "interrupted", "stopped", ...), and its metrics.json."""
+
+    status: str
+    metrics: dict[str, Any]
+
+
+def finish_metrics(sim: Simulation, wall: float, status: str, mode: str) -> dict[str, Any]:
+    """metrics.json: the task quantities plus how the run went."""
+    metrics = sim.metrics()
+    metrics.update(
+        status=status,
+        mode=mode,
+        scenario=sim.scenario.name,
+        seed=sim.scenario.seed,
+        agents=sim.n,
+        wall_time_s=wall,
+        ticks_per_s=sim.tick / wall if wall > 0 else 0.0,
+        missed_deadlines=0,
+    )
+    return metrics

@@ -1,0 +1,307 @@
+"""Read a scenario file into a checked, resolved Scenario, or raise a ScenarioError.
+
+Every way a file can be wrong ends as Problems with field paths: nothing from
+pydantic, PyYAML, json or the OS escapes. YAML is parsed in two steps
+(compose, then construct) so that the node graph can be inspected first:
+aliases may make a small file expand into an enormous document ("billion
+laughs"), which pydantic would then walk node by node.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ValidationError
+from pydantic_core import ErrorDetails
+
+from tether_core.errors import PlacementError, Problem, ScenarioError, ScenarioInvalid
+
+from .checks import check_scenario, format_path
+
+try:  # libyaml: ~10x faster, and it refuses nesting deeper than 1000 levels by itself
+    from yaml import CSafeLoader as _YamlLoader
+except ImportError:  # pragma: no cover - PyYAML built without libyaml
+    from yaml import SafeLoader as _YamlLoader  # type: ignore[assignment]
+from .placement import resolve_starts
+from .scenario import (
+    AgentSpec,
+    FormationTask,
+    LockstepConfig,
+    RandomPlacement,
+    RendezvousTask,
+    Scenario,
+    TimeConfig,
+    WorldConfig,
+)
+
+MAX_FILE_BYTES = 5 * 1024 * 1024
+# Nodes after alias expansion. 10**5 would be too few: 10 000 agents (MAX_AGENTS) with
+# [x, y, theta] starts are ~10 nodes each, plus their shape entries and edges.
+MAX_NODES = 1_000_000
+MAX_DEPTH = 64  # a scenario nests 5 levels deep; anything far deeper is not a scenario
+
+_SECTIONS: dict[tuple[object, ...], type[BaseModel]] = {
+    (): Scenario,
+    ("time",): TimeConfig,
+    ("world",): WorldConfig,
+    ("task", "formation"): FormationTask,
+    ("task", "rendezvous"): RendezvousTask,
+    ("agents", int): AgentSpec,
+    ("placement", "random"): RandomPlacement,
+    ("lockstep",): LockstepConfig,
+}
+# Where pydantic puts a discriminated union's tag into the loc (dropped from paths).
+_TAGGED = {"task": ("formation", "rendezvous"), "placement": ("random",)}
+_TOP_KEYS = ", ".join(Scenario.model_fields)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, validate, check and resolve a scenario file (.json is JSON, anything else YAML)."""
+    return parse_scenario(read_document(path), str(path))
+
+
+def read_document(path: str | Path) -> dict[str, Any]:
+    """The file's top-level mapping, unvalidated (for tools that edit it, e.g. sweeps)."""
+    source = str(path)
+    return _as_mapping(_read(Path(path), source), source)
+
+
+def validate_file(path: str | Path) -> list[Problem]:
+    """Every problem of a scenario file, including placement; [] when it can run."""
+    try:
+        load_scenario(path)
+    except ScenarioError as e:
+        return e.problems
+    return []
+
+
+def parse_scenario(data: object, source: str = "") -> Scenario:
+    """Validate, check and resolve already-parsed data (a mapping)."""
+    data = _as_mapping(data, source)
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as e:
+        problems = list(dict.fromkeys(_problem(err) for err in e.errors()))  # dedupe
+        raise ScenarioInvalid(problems, source) from None
+    problems = check_scenario(scenario)
+    if problems:
+        raise ScenarioInvalid(problems, source)
+    try:
+        resolved = resolve_starts(scenario)
+    except PlacementError as e:
+        raise PlacementError(e.problems, source) from None
+    # Placement's rules are stricter than the checks, so this only fails on a placement bug.
+    problems = check_scenario(resolved)
+    if problems:
+        raise PlacementError(problems, source)
+    return resolved
+
+
+# -- reading ---------------------------------------------------------------------------
+
+
+def _as_mapping(data: object, source: str) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        got = "empty" if data is None else f"a {_kind(data)}"
+        raise ScenarioInvalid([Problem("", f"the document is {got}; expected a mapping with "
+                                           f"the keys {_TOP_KEYS}")], source)
+    return data
+
+
+def _fail(message: str, source: str) -> ScenarioInvalid:
+    return ScenarioInvalid([Problem("", message)], source)
+
+
+def _read(path: Path, source: str) -> object:
+    try:
+        with path.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)  # never read all of a huge (or endless) file
+    except FileNotFoundError:
+        raise _fail("file not found", source) from None
+    except IsADirectoryError:
+        raise _fail("is a directory; expected a scenario file (.yaml or .json)", source) from None
+    except OSError as e:
+        raise _fail(f"cannot read the file: {e.strerror or e}", source) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise _fail(f"file is larger than {MAX_FILE_BYTES // 2**20} MiB, the limit for a "
+                    "scenario file", source)
+    if b"\x00" in raw:
+        raise _fail("binary file (contains NUL bytes); expected YAML or JSON text", source)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise _fail(f"not UTF-8 text: byte 0x{raw[e.start]:02x} at line {line} "
+                    "cannot be decoded", source) from None
+    if path.suffix.lower() == ".json":
+        return _parse_json(text, source)
+    return _parse_yaml(text, source)
+
+
+def _parse_json(text: str, source: str) -> object:
+    def no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in out:
+                raise _fail(f"JSON syntax error: duplicate key {key!r} in an object", source)
+            out[key] = value
+        return out
+
+    try:
+        return json.loads(text, object_pairs_hook=no_duplicates)
+    except json.JSONDecodeError as e:
+        raise _fail(f"JSON syntax error at line {e.lineno}, column {e.colno}: {e.msg}",
+                    source) from None
+    except RecursionError:
+        raise _fail("JSON nested too deeply to be a scenario", source) from None
+    except ValueError as e:  # e.g. an integer literal with more than 4300 digits
+        raise _fail(f"JSON value error: {e}", source) from None
+
+
+def _parse_yaml(text: str, source: str) -> object:
+    loader = _YamlLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _inspect(node, source)
+        return loader.construct_document(node)
+    except yaml.MarkedYAMLError as e:
+        raise _fail(_yaml_message(e), source) from None
+    except yaml.YAMLError as e:
+        raise _fail(f"YAML error: {e}", source) from None
+    except RecursionError:
+        raise _fail("YAML nested too deeply to be a scenario", source) from None
+    except ValueError as e:  # e.g. an integer literal with more than 4300 digits
+        raise _fail(f"YAML value error: {e}", source) from None
+    finally:
+        loader.dispose()
+
+
+def _yaml_message(e: yaml.MarkedYAMLError) -> str:
+    def at(mark: yaml.Mark | None) -> str:
+        return f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+
+    kind = "YAML error" if isinstance(e, yaml.constructor.ConstructorError) else "YAML syntax error"
+    text = f"{kind}{at(e.problem_mark or e.context_mark)}: "
+    if e.context and e.problem and e.problem.startswith("but "):  # "expected X, but found Y"
+        return text + f"{e.context}, {e.problem}"
+    text += e.problem or e.context or "cannot be parsed"
+    if e.context and e.problem:  # e.g. "while parsing a flow sequence" that never closed
+        text += f" ({e.context}{at(e.context_mark)})"
+    return text
+
+
+def _inspect(root: yaml.Node, source: str) -> None:
+    """Refuse alias bombs, recursive aliases, absurd nesting and duplicate keys."""
+    sizes: dict[int, int] = {}  # id(node) -> nodes in its expansion (aliases share nodes)
+    open_nodes: set[int] = set()
+
+    def size(node: yaml.Node, loc: tuple[str | int, ...]) -> int:
+        if id(node) in sizes:
+            return sizes[id(node)]
+        if id(node) in open_nodes:
+            raise _fail(f"{format_path(loc) or 'the document'} refers to itself through a "
+                        "YAML alias; a scenario cannot be recursive", source)
+        if len(loc) > MAX_DEPTH:
+            raise _fail(f"YAML nested more than {MAX_DEPTH} levels deep", source)
+        open_nodes.add(id(node))
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            for k, child in enumerate(node.value):
+                total += size(child, (*loc, k))
+        elif isinstance(node, yaml.MappingNode):
+            seen: dict[str, int] = {}
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else "?"
+                if name in seen and name != "<<":
+                    raise _fail(f"{format_path((*loc, name))}: duplicate key {name!r} at line "
+                                f"{key.start_mark.line + 1} (first at line {seen[name]})", source)
+                seen[name] = key.start_mark.line + 1
+                total += size(key, (*loc, name)) + size(value, (*loc, name))
+        open_nodes.discard(id(node))
+        if total > MAX_NODES:
+            raise _fail(f"the document expands to more than {MAX_NODES} YAML nodes (through "
+                        "aliases?); that is not a scenario", source)
+        sizes[id(node)] = total
+        return total
+
+    size(root, ())
+
+
+# -- pydantic errors -------------------------------------------------------------------
+
+
+def _kind(value: object) -> str:
+    return {dict: "mapping", list: "list", str: "string", bool: "boolean", int: "integer",
+            float: "number", type(None): "null"}.get(type(value), type(value).__name__)
+
+
+def _got(value: object) -> str:
+    text = repr(value)
+    if isinstance(value, dict | list):
+        return f"a {_kind(value)}" + (f" {text}" if len(text) <= 40 else "")
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _section(loc: tuple[str | int, ...]) -> type[BaseModel] | None:
+    key = tuple(int if isinstance(part, int) else part for part in loc)
+    return _SECTIONS.get(key)
+
+
+def _problem(err: ErrorDetails) -> Problem:
+    """One pydantic error as a Problem: tag-free path, and a message naming what was expected."""
+    loc = tuple(err["loc"])
+    kind, ctx, value = err["type"], err.get("ctx", {}), err.get("input")
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        tags = ", ".join(_TAGGED.get(str(loc[0]), ()))
+        path = format_path((*loc, "kind"))
+        if kind == "union_tag_not_found":
+            return Problem(path, f"missing; expected kind: one of {tags}")
+        return Problem(path, f"unknown kind {ctx.get('tag')!r}; expected one of {tags}")
+    model = _section(loc[:-1])
+    if len(loc) >= 2 and loc[0] in _TAGGED and loc[1] in _TAGGED[str(loc[0])]:
+        loc = (loc[0], *loc[2:])  # ('task', 'formation', 'alpha') -> task.alpha
+    key_error = bool(loc) and loc[-1] == "[key]"  # pydantic's marker for a bad mapping key
+    if key_error:
+        loc = loc[:-1]
+    path = format_path(loc)
+    field = str(loc[-1]) if loc else ""
+    if kind == "missing" and loc and isinstance(loc[-1], int) and isinstance(value, list):
+        # A point with too few numbers: pydantic reports each absent position.
+        return Problem(format_path(loc[:-1]), f"expected 2 numbers [x, y], got {len(value)}")
+    if kind == "missing":
+        info = model.model_fields.get(field) if model else None
+        extra = f": {info.description.rstrip('.')}" if info and info.description else ""
+        return Problem(path, f"required field is missing{extra}")
+    if kind == "extra_forbidden":
+        names = list(model.model_fields) if model else []
+        close = difflib.get_close_matches(field, names, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        where = f"; expected one of: {', '.join(names)}" if names else ""
+        return Problem(path, f"unknown key {field!r}{hint}{where}")
+    if kind in ("model_attributes_type", "model_type", "dict_type"):
+        return Problem(path, f"expected a mapping, got {_got(value)}")
+    if kind == "string_pattern_mismatch":
+        info = model.model_fields.get(field) if model else None
+        expected = info.description.rstrip(".") if info and info.description else ctx["pattern"]
+        return Problem(path, f"expected {expected}; got {_got(value)}")
+    if kind in ("too_long", "too_short") and ctx.get("field_type") == "Tuple":
+        n = ctx.get("max_length", ctx.get("min_length"))
+        return Problem(path, f"expected {n} numbers [x, y], got {ctx.get('actual_length')}")
+    if kind == "value_error":  # our own validators write whole sentences
+        return Problem(path, str(ctx.get("error", err["msg"])))
+    message = err["msg"]
+    if kind in ("float_type", "float_parsing"):
+        message = "expected a number"
+    if isinstance(value, bool) and kind in ("float_type", "int_type", "string_type"):
+        message += " (YAML reads unquoted yes/no/on/off/true/false as booleans)"
+    if kind == "string_type" and isinstance(value, int | float) and not isinstance(value, bool):
+        message += " (quote it in YAML, e.g. '7')"
+    if key_error:
+        message = f"bad key: {message}"
+    return Problem(path, f"{message}; got {_got(value)}")

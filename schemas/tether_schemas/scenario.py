@@ -1,0 +1,286 @@
+"""The scenario file as pydantic v2 models (DESIGN.md, "Scenario file").
+
+These models check what one field (or one small model) can check on its own:
+types, signs, finiteness, id patterns, size bounds. Rules that relate several
+fields (ids that edges refer to, starts inside the workspace, connectivity of
+the initial graph, ...) live in `checks.py`, so that a file with many mistakes
+gets them all reported at once instead of one pydantic failure at a time.
+
+Numbers are *strict* floats: YAML reads `yes`/`on` as booleans and `"0.1"`
+as a string, and silently turning those into 1.0 or 0.1 hides typos.
+Integers are accepted where floats are expected.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+
+SCHEMA_VERSION = 1
+
+MAX_TICKS = 1_000_000
+MAX_OBSTACLES = 10_000
+MAX_AGENTS = 10_000
+MAX_TICK_AGENTS = 50_000_000  # ticks * agents: bounds the trajectory held in memory
+MAX_PLACEMENT_ATTEMPTS = 100_000
+
+# An agent id becomes one chunk of a Zenoh key expression (tether/{run}/agents/{id}/...),
+# so it must not contain '/', or the wildcard/verbatim characters '*', '$', '?', '#'.
+AGENT_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+# The scenario name is used in run-directory names.
+SCENARIO_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+
+Num = Annotated[float, Field(strict=True)]
+Point = tuple[Num, Num]
+AgentId = Annotated[str, Field(pattern=AGENT_ID_PATTERN)]
+
+_CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class TimeConfig(BaseModel):
+    """Simulated time: forward Euler with a fixed step."""
+
+    model_config = _CONFIG
+
+    dt: Num = Field(0.1, gt=0, description="Integration step in seconds (> 0).")
+    duration: Num = Field(
+        gt=0, description="Simulated time in seconds (> 0); a whole number of steps of dt."
+    )
+    realtime: Num = Field(
+        0.0,
+        ge=0,
+        description="Pace ticks at this multiple of wall-clock speed; 0 runs as fast as possible.",
+    )
+
+    @field_validator("duration")
+    @classmethod
+    def _whole_number_of_steps(cls, duration: float, info: ValidationInfo) -> float:
+        dt = info.data.get("dt")
+        if dt is None:  # dt itself was invalid; that error is reported on its own
+            return duration
+        steps = duration / dt
+        ticks = round(steps)
+        if ticks < 1:
+            raise ValueError(f"duration {duration!r} is shorter than one step of dt {dt!r}")
+        if abs(steps - ticks) > 1e-9 * steps:
+            raise ValueError(
+                f"duration {duration!r} is not a whole number of steps of dt {dt!r} "
+                f"({steps:.6g} steps); choose a duration that is a multiple of dt"
+            )
+        if ticks > MAX_TICKS:
+            raise ValueError(
+                f"duration {duration!r} at dt {dt!r} is {ticks} steps; at most {MAX_TICKS} "
+                "are allowed; shorten the duration or enlarge dt"
+            )
+        return duration
+
+    @property
+    def ticks(self) -> int:
+        """Number of integration steps; a trajectory holds ticks + 1 poses."""
+        return round(self.duration / self.dt)
+
+
+class WorldConfig(BaseModel):
+    """The disk-shaped workspace centred at the origin, and what is in it."""
+
+    model_config = _CONFIG
+
+    workspace_radius: Num = Field(
+        gt=0, description="Radius in m of the workspace disk at the origin (R, or R_w)."
+    )
+    sensing_radius: Num = Field(
+        gt=0, description="Sensing and communication radius in m (R_c = R_s, or R)."
+    )
+    obstacles: list[Point] = Field(
+        default_factory=list,
+        max_length=MAX_OBSTACLES,
+        description="Stationary point obstacles p_k as [x, y] in m.",
+    )
+
+
+class FormationTask(BaseModel):
+    """Formation control of single integrators with the decentralized navigation function."""
+
+    model_config = _CONFIG
+
+    kind: Literal["formation"] = Field(description="Task kind.")
+    alpha: Num = Field(1.5, gt=0, description="Tuning exponent alpha of phi_i (> 0).")
+    gain: Num = Field(1.0, gt=0, description="Control gain K in u_i = -K grad phi_i (> 0).")
+    collision_buffer: Num = Field(
+        0.4, gt=0, description="delta_1 in m: collision zone around agents, obstacles, boundary."
+    )
+    connectivity_buffer: Num = Field(
+        0.4, gt=0, description="delta_2 in m: escape ring inside the sensing radius."
+    )
+    shape: dict[str, Point] = Field(
+        description="Desired position [x, y] of every agent; c_ij = shape[i] - shape[j]."
+    )
+    edges: list[tuple[str, str]] = Field(
+        default_factory=list,
+        description="Desired neighbourhood N_i^f as undirected [id, id] pairs.",
+    )
+    tolerance: Num = Field(
+        1e-3,
+        gt=0,
+        description="Converged when the sum over desired edges of the squared error is below it.",
+    )
+
+
+class RendezvousTask(BaseModel):
+    """Rendezvous of unicycles: dipolar navigation for informed robots, consensus for followers."""
+
+    model_config = _CONFIG
+
+    kind: Literal["rendezvous"] = Field(description="Task kind.")
+    goal: Point = Field((0.0, 0.0), description="Common destination p* as [x, y] in m.")
+    goal_heading: Num = Field(0.0, description="Desired final heading theta* in rad.")
+    informed: list[str] = Field(
+        min_length=1, description="Ids of the informed robots V_L, which know the goal."
+    )
+    alpha: Num = Field(1.2, gt=0, description="Tuning exponent alpha (> 0).")
+    epsilon: Num = Field(0.05, gt=0, description="epsilon_nh of the dipolar factor H_d (> 0).")
+    gain_linear: Num = Field(1.0, gt=0, description="Linear-speed gain k_v (> 0).")
+    gain_angular: Num = Field(2.0, gt=0, description="Turn-rate gain k_w (> 0).")
+    collision_buffer: Num = Field(
+        0.4, gt=0, description="delta_1 in m: collision zone at the workspace boundary."
+    )
+    connectivity_buffer: Num = Field(
+        0.4, gt=0, description="delta_2 in m: escape ring inside the sensing radius."
+    )
+    tolerance: Num = Field(
+        0.05,
+        gt=0,
+        description="Converged when every robot is within this distance (m) of the goal.",
+    )
+    heading_mode: Literal["paper", "reverse"] = Field(
+        "paper",
+        description=(
+            '"paper" is the law as published; "reverse" lets robots drive backwards and adds '
+            "an orientation term for followers so that theta* is reached; see docs/heading.md."
+        ),
+    )
+
+
+Task = Annotated[FormationTask | RendezvousTask, Field(discriminator="kind")]
+
+
+class AgentSpec(BaseModel):
+    """One agent: its id, its dynamics and optionally where it starts."""
+
+    model_config = _CONFIG
+
+    id: AgentId = Field(
+        description="1 to 64 letters, digits, '_' or '-'; part of the agent's Zenoh keys."
+    )
+    dynamics: Literal["single_integrator", "unicycle"] = Field(
+        description="single_integrator (formation) or unicycle (rendezvous)."
+    )
+    start: list[Num] | None = Field(
+        None,
+        min_length=2,
+        max_length=3,
+        description="[x, y] for a single_integrator, [x, y, theta] for a unicycle; "
+        "omitted: chosen by `placement`.",
+    )
+
+
+class RandomPlacement(BaseModel):
+    """Seeded random placement of the agents that have no start (see placement.py)."""
+
+    model_config = _CONFIG
+
+    kind: Literal["random"] = Field(description="Placement kind.")
+    center: Point = Field((0.0, 0.0), description="Centre [x, y] in m of the placement disk.")
+    radius: Num = Field(gt=0, description="Radius in m of the placement disk (> 0).")
+    max_attempts: int = Field(
+        1000,
+        ge=1,
+        le=MAX_PLACEMENT_ATTEMPTS,
+        strict=True,
+        description="Restarts before giving up with an error.",
+    )
+
+
+# A union of one for now; discriminated so that more kinds can be added without
+# changing how files are read or how errors are reported.
+Placement = Annotated[RandomPlacement, Field(discriminator="kind")]
+
+
+class LockstepConfig(BaseModel):
+    """How the world waits for commands in a distributed run (DESIGN.md, "Lock-step time")."""
+
+    model_config = _CONFIG
+
+    deadline: Num = Field(
+        2.0,
+        gt=0,
+        le=3600,
+        description="Wall-clock seconds the world waits each tick for every agent's command.",
+    )
+    on_miss: Literal["hold", "zero", "abort"] = Field(
+        "hold",
+        description="For an agent whose command missed the deadline: hold its last command, "
+        "apply zero, or abort the run. Every miss is recorded as an event.",
+    )
+
+
+class Scenario(BaseModel):
+    """A complete scenario; `loading.load_scenario` returns it checked and resolved."""
+
+    model_config = _CONFIG
+
+    name: str = Field(
+        pattern=SCENARIO_NAME_PATTERN,
+        description="1 to 64 letters, digits, '_', '.' or '-', starting with a letter or digit; "
+        "used in run-directory names.",
+    )
+    seed: int = Field(
+        0, ge=0, le=2**32 - 1, strict=True, description="Seed of random placement and noise."
+    )
+    time: TimeConfig = Field(description="Simulated time.")
+    world: WorldConfig = Field(description="Workspace, sensing radius and obstacles.")
+    task: Task = Field(description="The control task: formation or rendezvous.")
+    agents: list[AgentSpec] = Field(
+        min_length=1, max_length=MAX_AGENTS, description="The agents, in the order commands apply."
+    )
+    placement: Placement | None = Field(
+        None, description="How to place agents without a start; required if any lacks one."
+    )
+    lockstep: LockstepConfig = Field(
+        default_factory=LockstepConfig,
+        description="Deadline and missed-command policy of distributed runs.",
+    )
+
+    @property
+    def agent_ids(self) -> tuple[str, ...]:
+        """Agent ids in scenario order (the order of every per-agent array)."""
+        return tuple(a.id for a in self.agents)
+
+    def index_of(self, agent_id: str) -> int:
+        """Index of an agent in scenario order; O(N), build a dict for hot loops."""
+        try:
+            return self.agent_ids.index(agent_id)
+        except ValueError:
+            raise KeyError(f"no agent with id {agent_id!r}") from None
+
+    def starts_array(self) -> np.ndarray:
+        """(N, 3) float64 start poses x, y, theta (theta 0 for single integrators).
+
+        Only valid once resolved (every agent has a start); raises ValueError otherwise.
+        """
+        out = np.zeros((len(self.agents), 3), dtype=np.float64)
+        for i, a in enumerate(self.agents):
+            if a.start is None or len(a.start) not in (2, 3):
+                raise ValueError(f"agents[{i}] ({a.id!r}) has no resolved start")
+            out[i, : len(a.start)] = a.start
+        return out
+
+
+def scenario_json_schema() -> dict[str, object]:
+    """The JSON Schema of a scenario file, as printed by `tether schema`."""
+    schema: dict[str, object] = {"$schema": "https://json-schema.org/draft/2020-12/schema"}
+    schema.update(Scenario.model_json_schema())
+    schema["$comment"] = f"Tether scenario schema version {SCHEMA_VERSION}"
+    return schema

@@ -1,0 +1,89 @@
+"""The messages on the bus, as pydantic models (msgpack on the wire, floats as float64).
+
+Each message has a ``kind``; :data:`Message` is the union discriminated by it.
+Receivers validate at the edge with :func:`tether_bus.codec.decode`; senders
+build the plain dicts directly (``to_wire``), which these models describe.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+_WIRE = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec2 = tuple[Finite, Finite]
+Vec3 = tuple[Finite, Finite, Finite]
+Tick = Annotated[int, Field(ge=0, le=10**9, description="Lock-step tick number k.")]
+
+
+class SensorMsg(BaseModel):
+    """world -> one agent: what that agent's range sensor sees of state k."""
+
+    model_config = _WIRE
+    kind: Literal["sensor"] = "sensor"
+    tick: Tick
+    t: Finite = Field(description="Simulated time of state k, k * dt (s).")
+    neighbor_ids: list[str] = Field(description="Agents within the sensing radius, in agent order.")
+    neighbor_rel: list[Vec2] = Field(description="p_j - p_i for each neighbour (m).")
+    neighbor_heading: list[Finite] = Field(description="wrap(theta_j - theta_i) per neighbour.")
+    obstacle_rel: list[Vec2] = Field(description="p_k - p_i for each obstacle in range (m).")
+    boundary: Vec2 = Field(description="Nearest workspace-boundary point minus p_i (m).")
+    heading: Finite = Field(description="Own compass heading theta_i (rad).")
+    position: Vec2 | None = Field(None, description="Own absolute position; informed agents only.")
+
+    @model_validator(mode="after")
+    def _same_lengths(self) -> SensorMsg:
+        if not (len(self.neighbor_ids) == len(self.neighbor_rel) == len(self.neighbor_heading)):
+            raise ValueError("neighbor_ids, neighbor_rel and neighbor_heading differ in length")
+        return self
+
+
+class CommandMsg(BaseModel):
+    """one agent -> world: the control for tick k, [ux, uy] or [v, w]."""
+
+    model_config = _WIRE
+    kind: Literal["command"] = "command"
+    tick: Tick
+    control: Vec2 = Field(description="Single integrator [ux, uy] (m/s) or unicycle [v, w].")
+    phi: Finite = Field(description="The agent's phi_i at its reading (diagnostic, in [0, 1]).")
+
+
+class StateMsg(BaseModel):
+    """world -> anyone: state k, the commands applied to reach it, and its metrics."""
+
+    model_config = _WIRE
+    kind: Literal["state"] = "state"
+    tick: Tick
+    t: Finite
+    agent_ids: list[str]
+    pose: list[Vec3] = Field(description="x, y, theta per agent (theta 0 for single integrators).")
+    control: list[Vec2] = Field(description="Commands applied from tick k-1 to k; empty at k = 0.")
+    phi: list[float] = Field(description="phi_i reported with those commands (NaN if none).")
+    metrics: dict[str, float | None] = Field(description="The per-tick metrics of state k.")
+
+
+class EventMsg(BaseModel):
+    """An event (edge_break, deadline_missed, run_start, ...): tick, t and its own fields."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    kind: str = Field(description="What happened.")
+    tick: Tick
+    t: float | None = None
+
+
+class ControlMsg(BaseModel):
+    """orchestrator -> world: start the clock, or stop the run early (with the reason)."""
+
+    model_config = _WIRE
+    kind: Literal["start", "stop"]
+    reason: str = ""
+
+
+Message = Annotated[SensorMsg | CommandMsg | StateMsg | ControlMsg, Field(discriminator="kind")]
+
+
+def to_wire(model: BaseModel) -> dict[str, Any]:
+    return model.model_dump(mode="python")

@@ -1,0 +1,1 @@
+"""Agent processes: one agent per process, or an agent host with many, each on its own keys."""

@@ -1,0 +1,44 @@
+"""`tether agent` (one agent) and `tether agents` (an agent host), started by `tether run`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tether_bus.config import ZenohOptions, add_zenoh_arguments
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run", required=True, help="run id: every key starts with tether/RUN/")
+    parser.add_argument("--scenario", type=Path, required=True,
+                        help="scenario file; the agent takes only its own task parameters")
+    add_zenoh_arguments(parser)
+
+
+def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--id", required=True, help="the agent's id")
+    _common(parser)
+
+
+def add_host_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ids", nargs="+", required=True, help="the ids of the hosted agents")
+    _common(parser)
+
+
+def _serve(args: argparse.Namespace, ids: list[str]) -> int:
+    from tether_agent.host import run_host
+    from tether_bus.process import service_setup
+    from tether_schemas.loading import load_scenario
+
+    service_setup()
+    scenario = load_scenario(args.scenario)
+    run_host(scenario, args.run, ids, ZenohOptions.from_args(args))
+    return 0
+
+
+def agent_main(args: argparse.Namespace) -> int:
+    return _serve(args, [args.id])
+
+
+def host_main(args: argparse.Namespace) -> int:
+    return _serve(args, list(args.ids))

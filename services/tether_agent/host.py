@@ -1,0 +1,104 @@
+"""`tether agent` and `tether agents`: run controllers against the world over Zenoh.
+
+Each hosted agent subscribes only to its own sensor key and publishes only on
+its own command key, with its own controller (and its own state). A host with
+one agent is exactly `tether agent`. Samples from all of a host's
+subscriptions go through one queue to the main thread, which computes and
+answers; zenoh's threads only enqueue.
+"""
+
+from __future__ import annotations
+
+import queue
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from tether_bus import keys
+from tether_bus.codec import WireError, command_message, decode, pack, reading_from
+from tether_bus.config import ZenohOptions, fast_publisher, zenoh_config
+from tether_core.controllers import Controller, make_controller
+from tether_schemas.wire import EventMsg, SensorMsg
+
+if TYPE_CHECKING:
+    from tether_schemas.scenario import Scenario
+
+# How often the main thread looks up from an empty queue, so that Ctrl-C and
+# SIGTERM are handled promptly (Queue.get is not interrupted by signals).
+_POLL_S = 0.2
+
+
+class HostedAgent:
+    """One agent: its controller, its command publisher, and what it dropped."""
+
+    def __init__(self, ident: str, controller: Controller, publisher: Any) -> None:
+        self.ident = ident
+        self.controller = controller
+        self.publisher = publisher
+        self.dropped = 0
+
+    def handle(self, payload: bytes) -> None:
+        try:
+            reading = reading_from(decode(payload, SensorMsg))
+        except WireError:
+            self.dropped += 1  # garbage on our own sensor key: ignore it, keep going
+            return
+        self.publisher.put(pack(command_message(self.controller.step(reading))))
+
+
+def run_host(
+    scenario: Scenario,
+    run_id: str,
+    agent_ids: list[str],
+    zenoh_options: ZenohOptions,
+    on_ready: Callable[[], None] | None = None,
+) -> None:
+    """Serve ``agent_ids`` until the run stops (run_stop event) or the process is told to end."""
+    import zenoh
+
+    unknown = [a for a in agent_ids if a not in scenario.agent_ids]
+    if unknown:
+        raise ValueError(f"agents {', '.join(unknown)} are not in scenario {scenario.name}")
+    inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
+    done = False
+
+    def on_event(sample: Any) -> None:
+        nonlocal done
+        try:
+            if decode(sample.payload.to_bytes(), EventMsg).kind == "run_stop":
+                done = True
+                inbox.put(("", b""))
+        except WireError:
+            pass
+
+    with zenoh.open(zenoh_config(zenoh_options)) as session:
+        agents = {
+            a: HostedAgent(a, make_controller(scenario, a),
+                           fast_publisher(session, keys.command(run_id, a)))
+            for a in agent_ids
+        }
+        subscribers = [
+            session.declare_subscriber(
+                keys.sensor(run_id, a),
+                lambda s, a=a: inbox.put((a, s.payload.to_bytes())),  # type: ignore[misc]
+            )
+            for a in agent_ids
+        ]
+        events = session.declare_subscriber(keys.events(run_id), on_event)
+        # Tokens last: whoever sees an agent's token knows its subscriber is in place.
+        tokens = [session.liveliness().declare_token(keys.alive(run_id, "agent", a))
+                  for a in agent_ids]
+        if on_ready is not None:
+            on_ready()
+        try:
+            while not done:
+                try:
+                    ident, payload = inbox.get(timeout=_POLL_S)
+                except queue.Empty:
+                    continue
+                if ident:
+                    agents[ident].handle(payload)
+        finally:
+            for token in tokens:
+                token.undeclare()
+            for sub in [*subscribers, events]:
+                sub.undeclare()

@@ -1,0 +1,1 @@
+"""Everything Tether says on Zenoh: key expressions, configuration, the wire codec."""

@@ -1,0 +1,81 @@
+"""Every key expression Tether uses, built here and nowhere else (DESIGN.md, "Key expressions").
+
+All keys start with ``tether/{run}/`` so that runs, and tests running side by
+side, never see each other's traffic.
+"""
+
+from __future__ import annotations
+
+ROOT = "tether"
+ROLES = ("world", "agent", "recorder", "orchestrator", "host")
+
+
+def run_prefix(run: str) -> str:
+    return f"{ROOT}/{run}"
+
+
+def everything(run: str) -> str:
+    """Every key of one run."""
+    return f"{run_prefix(run)}/**"
+
+
+def sensor(run: str, agent: str) -> str:
+    """world -> agent: the agent's own reading."""
+    return f"{run_prefix(run)}/agents/{agent}/sensor"
+
+
+def command(run: str, agent: str) -> str:
+    """agent -> world: the agent's own command."""
+    return f"{run_prefix(run)}/agents/{agent}/command"
+
+
+def all_commands(run: str) -> str:
+    """What the world subscribes to; it checks each sample's key names a known agent."""
+    return f"{run_prefix(run)}/agents/*/command"
+
+
+def state(run: str) -> str:
+    """world -> anyone: every pose and applied command, once per tick."""
+    return f"{run_prefix(run)}/world/state"
+
+
+def events(run: str) -> str:
+    """world, orchestrator -> anyone: faults, missed deadlines, edge breaks, start and stop."""
+    return f"{run_prefix(run)}/world/events"
+
+
+def control(run: str) -> str:
+    """orchestrator -> world: start and stop the clock (an addition to DESIGN.md's table)."""
+    return f"{run_prefix(run)}/world/control"
+
+
+def alive(run: str, role: str, ident: str) -> str:
+    """A liveliness token: ``alive/{role}/{id}``."""
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r}; expected one of {', '.join(ROLES)}")
+    return f"{run_prefix(run)}/alive/{role}/{ident}"
+
+
+def alive_all(run: str) -> str:
+    return f"{run_prefix(run)}/alive/**"
+
+
+def agent_of(run: str, key: str, leaf: str) -> str | None:
+    """The agent id in ``tether/{run}/agents/{id}/{leaf}``, or None if the key is not one."""
+    head = f"{run_prefix(run)}/agents/"
+    tail = f"/{leaf}"
+    if not (key.startswith(head) and key.endswith(tail)):
+        return None
+    ident = key[len(head) : -len(tail)]
+    return ident if ident and "/" not in ident else None
+
+
+def parse_alive(run: str, key: str) -> tuple[str, str] | None:
+    """(role, id) of a liveliness key of this run, or None."""
+    head = f"{run_prefix(run)}/alive/"
+    if not key.startswith(head):
+        return None
+    parts = key[len(head) :].split("/")
+    if len(parts) != 2 or parts[0] not in ROLES:
+        return None
+    return parts[0], parts[1]

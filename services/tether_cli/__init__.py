@@ -1,0 +1,1 @@
+"""The `tether` command line (see `tether_cli.main`)."""

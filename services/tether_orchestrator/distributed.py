@@ -1,0 +1,203 @@
+"""The distributed run: world and agents as processes on Zenoh, started and stopped here.
+
+1. Write the run directory's scenario.json; choose a run id and a loopback port.
+2. Start the world (listening on the port), then the agents (connecting to it;
+   one per process, or hosts of ``agents_per_process``).
+3. Wait for every liveliness token until the start-up deadline; name the ones
+   that never came.
+4. Tell the world to start; follow its state for progress.
+5. On the last tick, Ctrl-C or the death of any child: make the world finish the
+   run directory (stop with a reason), then stop every process.
+"""
+
+from __future__ import annotations
+
+import json
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from tether_bus import keys
+from tether_bus.codec import WireError, decode, pack
+from tether_bus.config import ZenohOptions, zenoh_config
+from tether_core.errors import SimulationError
+from tether_orchestrator.starters import Child, Children, free_port, tether_command
+from tether_schemas.wire import StateMsg
+from tether_world.rundir import RunDirectory
+from tether_world.simulation import RunOutcome
+
+if TYPE_CHECKING:
+    from tether_schemas.scenario import Scenario
+
+Progress = Callable[[int, int], None]
+
+
+def new_run_id(name: str) -> str:
+    """Unique per run, safe in a key expression."""
+    return f"{name.replace('.', '_')}-{secrets.token_hex(4)}"
+
+
+@dataclass
+class Watch:
+    """What the orchestrator learns from the bus: who is alive, how far the world got."""
+
+    run_id: str
+    alive: set[str] = field(default_factory=set)
+    gone: set[str] = field(default_factory=set)
+    tick: int = 0
+    changed: threading.Event = field(default_factory=threading.Event)
+
+    def on_token(self, sample: Any) -> None:
+        import zenoh
+
+        parsed = keys.parse_alive(self.run_id, str(sample.key_expr))
+        if parsed is None:
+            return
+        name = f"{parsed[0]}/{parsed[1]}"
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.alive.add(name)
+        else:
+            self.alive.discard(name)
+            self.gone.add(name)
+        self.changed.set()
+
+    def on_state(self, sample: Any) -> None:
+        try:
+            self.tick = decode(sample.payload.to_bytes(), StateMsg).tick
+        except WireError:
+            return
+        self.changed.set()
+
+
+def agent_groups(agent_ids: tuple[str, ...], per_process: int) -> list[list[str]]:
+    return [list(agent_ids[k : k + per_process]) for k in range(0, len(agent_ids), per_process)]
+
+
+def run_distributed(
+    scenario: Scenario,
+    run: RunDirectory,
+    zenoh_options: ZenohOptions,
+    *,
+    agents_per_process: int = 1,
+    startup_timeout: float = 30.0,
+    progress: Progress | None = None,
+    on_started: Callable[[Children], None] | None = None,
+) -> RunOutcome:
+    """Run ``scenario`` as services; the world writes ``run``'s data.
+
+    ``on_started`` sees the started processes (tests use it to kill one).
+    """
+    import zenoh
+
+    run.write_scenario(scenario)
+    run.close()  # from here on the world appends to events.jsonl
+    run_id = new_run_id(scenario.name)
+    scenario_file = str(run.path / "scenario.json")
+    if zenoh_options.connect or zenoh_options.config:
+        world_opts = child_opts = zenoh_options
+    else:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        world_opts = zenoh_options.with_(listen=(endpoint,))
+        child_opts = zenoh_options.with_(connect=(endpoint,))
+    children = Children(run.path / "logs")
+    watch = Watch(run_id)
+    started = time.perf_counter()
+    with zenoh.open(zenoh_config(child_opts)) as session:
+        control = session.declare_publisher(keys.control(run_id))
+        with (
+            session.liveliness().declare_subscriber(keys.alive_all(run_id), watch.on_token,
+                                                    history=True),
+            session.declare_subscriber(keys.state(run_id), watch.on_state),
+        ):
+            try:
+                world = children.spawn("world", tether_command(
+                    "world", "--run", run_id, "--scenario", scenario_file,
+                    "--out", str(run.path), *world_opts.argv()))
+                groups = agent_groups(scenario.agent_ids, agents_per_process)
+                for ids in groups:
+                    name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
+                    cmd = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
+                    children.spawn(name, tether_command(
+                        *cmd, "--run", run_id, "--scenario", scenario_file, *child_opts.argv()))
+                if on_started is not None:
+                    on_started(children)
+                expected = {"world/world"} | {f"agent/{a}" for a in scenario.agent_ids}
+                _await_tokens(watch, expected, children, startup_timeout)
+                startup = time.perf_counter() - started
+                control.put(pack({"kind": "start", "reason": ""}))
+                reason = _follow(watch, world, children, scenario.time.ticks, progress)
+                if reason:
+                    control.put(pack({"kind": "stop", "reason": reason}))
+                if children.wait(world, timeout=max(10.0, scenario.lockstep.deadline * 2)) is None:
+                    raise SimulationError("The world service did not finish the run in time.")
+            except KeyboardInterrupt:
+                control.put(pack({"kind": "stop", "reason": "interrupted (Ctrl-C)"}))
+                children.wait(world, timeout=10.0)
+                raise
+            finally:
+                children.stop_all()
+    outcome = _read_outcome(run.path, world, watch.tick)
+    outcome.metrics["startup_s"] = startup
+    (run.path / "metrics.json").write_text(json.dumps(outcome.metrics, indent=2, sort_keys=True)
+                                           + "\n", encoding="utf-8")
+    return outcome
+
+
+def _await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while not expected <= watch.alive:
+        dead = children.dead()
+        if dead:
+            raise SimulationError(_death_message(dead[0], "before the run started"))
+        left = end - time.monotonic()
+        if left <= 0:
+            missing = sorted(expected - watch.alive)
+            names = ", ".join(m.split("/", 1)[1] for m in missing[:20])
+            more = f" and {len(missing) - 20} more" if len(missing) > 20 else ""
+            raise SimulationError(
+                f"{len(missing)} service(s) never came alive within {timeout:g} s: {names}{more}."
+            )
+        watch.changed.clear()
+        watch.changed.wait(min(left, 0.2))
+
+
+def _follow(watch: Watch, world: Child, children: Children, ticks: int,
+            progress: Progress | None) -> str:
+    """Until the world exits: progress, and a stop reason if another child died."""
+    while world.exited() is None:
+        if progress is not None:
+            progress(watch.tick, ticks)
+        dead = [c for c in children.dead() if c is not world]
+        if dead:
+            return _death_message(dead[0], f"at tick {watch.tick}")
+        watch.changed.clear()
+        watch.changed.wait(0.2)
+    if progress is not None:
+        progress(watch.tick, ticks)
+    return ""
+
+
+def _death_message(child: Child, when: str) -> str:
+    code = child.exited()
+    how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited ({code})"
+    tail = child.tail(3)
+    return f"The {child.name} process {how} {when}." + (f" Its log ends:\n{tail}" if tail else "")
+
+
+def _read_outcome(path: Path, world: Child, tick: int) -> RunOutcome:
+    """The world's metrics.json; if the world died without one, say so in the run directory."""
+    try:
+        metrics = json.loads((path / "metrics.json").read_text(encoding="utf-8"))
+        return RunOutcome(metrics["status"], metrics)
+    except (OSError, json.JSONDecodeError, KeyError):
+        reason = _death_message(world, f"at tick {tick} without writing metrics.json")
+    event = {"kind": "run_stop", "tick": tick, "status": "failed", "reason": reason}
+    with (path / "events.jsonl").open("a", encoding="utf-8") as f:
+        f.write(json.dumps(event, sort_keys=True) + "\n")
+    metrics = {"status": "failed", "reason": reason, "ticks": tick, "mode": "distributed"}
+    (path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    raise SimulationError(reason)

@@ -1,0 +1,31 @@
+"""`tether world`: run the world service of one run (normally started by `tether run`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tether_bus.config import ZenohOptions, add_zenoh_arguments
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run", required=True, help="run id: every key starts with tether/RUN/")
+    parser.add_argument("--scenario", type=Path, required=True,
+                        help="the resolved scenario (the run directory's scenario.json)")
+    parser.add_argument("--out", type=Path, required=True, help="the run directory to write")
+    parser.add_argument("--start-timeout", type=float, default=600.0,
+                        help="seconds to wait for the orchestrator's start (default 600)")
+    add_zenoh_arguments(parser)
+
+
+def main(args: argparse.Namespace) -> int:
+    from tether_bus.process import service_setup
+    from tether_schemas.loading import load_scenario
+    from tether_world.service import serve
+
+    service_setup()
+    scenario = load_scenario(args.scenario)
+    outcome = serve(scenario, args.run, args.out, ZenohOptions.from_args(args),
+                    start_timeout=args.start_timeout)
+    print(f"world: {outcome.status} after {outcome.metrics['ticks']} ticks", flush=True)
+    return 0 if outcome.status == "completed" else 1

@@ -1,0 +1,100 @@
+"""The world's command inbox: one slot per agent for the current tick, filled from the bus.
+
+Zenoh delivers commands on its own threads; :meth:`CommandInbox.offer` checks
+each one (its key names a known agent, it decodes as a CommandMsg, it is for
+the current tick, it is the agent's first for that tick) and either fills the
+agent's slot or counts the drop. The world thread waits in :meth:`wait` until
+every slot is full, the deadline passes, or a stop is requested.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+
+from tether_bus import keys
+from tether_bus.codec import WireError, command_from, decode
+from tether_core.controllers import Command
+from tether_schemas.wire import CommandMsg
+
+MAX_KEY_IN_EVENT = 200
+
+
+class CommandInbox:
+    """Commands for one tick at a time, from agents' own keys only."""
+
+    def __init__(self, run: str, agent_ids: tuple[str, ...]) -> None:
+        self.run = run
+        self.index = {a: k for k, a in enumerate(agent_ids)}
+        self._cond = threading.Condition()
+        self._tick = -1
+        self._slots: dict[int, Command] = {}
+        self._stop: str | None = None
+        # (key, reason) -> count, since the last :meth:`take_drops`
+        self._drops: Counter[tuple[str, str]] = Counter()
+        self.dropped_total = 0
+
+    def open(self, tick: int) -> None:
+        """Start collecting tick ``tick``'s commands; earlier ones become stale."""
+        with self._cond:
+            self._tick = tick
+            self._slots = {}
+
+    def offer(self, key: str, payload: bytes) -> None:
+        """Take one sample from the bus (any thread)."""
+        agent = keys.agent_of(self.run, key, "command")
+        idx = self.index.get(agent) if agent is not None else None
+        if idx is None:
+            self._drop(key, "unknown_agent")
+            return
+        try:
+            command = command_from(decode(payload, CommandMsg))
+        except WireError:
+            self._drop(key, "malformed")
+            return
+        with self._cond:
+            if command.tick != self._tick:
+                reason = "stale_tick" if command.tick < self._tick else "future_tick"
+                self._drop_locked(key, reason)
+            elif idx in self._slots:
+                self._drop_locked(key, "duplicate")
+            else:
+                self._slots[idx] = command
+                if len(self._slots) == len(self.index):
+                    self._cond.notify_all()
+
+    def request_stop(self, reason: str) -> None:
+        with self._cond:
+            self._stop = reason
+            self._cond.notify_all()
+
+    @property
+    def stop_reason(self) -> str | None:
+        with self._cond:
+            return self._stop
+
+    def wait(self, timeout: float) -> dict[int, Command]:
+        """The commands in hand when all came, the deadline passed, or a stop was asked."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while len(self._slots) < len(self.index) and self._stop is None:
+                left = end - time.monotonic()
+                if left <= 0 or not self._cond.wait(left):
+                    break
+            return dict(self._slots)
+
+    def take_drops(self) -> list[tuple[str, str, int]]:
+        """(key, reason, count) of the drops since the last call."""
+        with self._cond:
+            out = [(k[:MAX_KEY_IN_EVENT], r, n) for (k, r), n in sorted(self._drops.items())]
+            self._drops.clear()
+            return out
+
+    def _drop(self, key: str, reason: str) -> None:
+        with self._cond:
+            self._drop_locked(key, reason)
+
+    def _drop_locked(self, key: str, reason: str) -> None:
+        self._drops[(key, reason)] += 1
+        self.dropped_total += 1

@@ -1,0 +1,235 @@
+"""`tether world`: the world service. Owns the true state and the clock, in lock-step.
+
+Tick k: publish every agent's reading of state k on its own sensor key; wait
+for each agent's command stamped k until the deadline; apply the scenario's
+miss policy (hold, zero or abort) to those that missed it, recording an event;
+integrate with the commands in agent order; publish state k+1. The run
+directory's data (trajectory.npz, metrics.json, events.jsonl) is written here,
+whoever else listens.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tether_bus import keys
+from tether_bus.codec import WireError, decode, pack, sensor_message
+from tether_bus.config import ZenohOptions, fast_publisher, zenoh_config
+from tether_core.controllers import Command
+from tether_schemas.wire import ControlMsg, EventMsg
+from tether_world.inbox import CommandInbox
+from tether_world.rundir import RunDirectory
+from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
+
+if TYPE_CHECKING:
+    from tether_schemas.scenario import Scenario
+
+
+def state_message(sim: Simulation) -> dict[str, Any]:
+    """State k with the commands that led to it and its metrics row."""
+    rows = sim.series.rows
+    metrics = {k: (v[-1] if math.isfinite(v[-1]) else None) for k, v in rows.items()}
+    return {
+        "kind": "state",
+        "tick": sim.tick,
+        "t": sim.t,
+        "agent_ids": list(sim.agent_ids),
+        "pose": sim.pose.tolist(),
+        "control": sim.controls[-1].tolist() if sim.controls else [],
+        "phi": sim.phis[-1].tolist() if sim.phis else [],
+        "metrics": metrics,
+    }
+
+
+class World:
+    """One run of the world service on an open zenoh session."""
+
+    def __init__(self, session: Any, scenario: Scenario, run_id: str, run: RunDirectory) -> None:
+
+        self.session = session
+        self.scenario = scenario
+        self.run_id = run_id
+        self.run = run
+        self.sim = Simulation(scenario)
+        self.inbox = CommandInbox(run_id, self.sim.agent_ids)
+        self.started = False
+        self.missed = 0
+        self.last = np.zeros((self.sim.n, 2))  # the "hold" policy's memory
+        self.last_phi = np.full(self.sim.n, np.nan)
+        self.sensor_pubs = [fast_publisher(session, keys.sensor(run_id, a))
+                            for a in self.sim.agent_ids]
+        self.state_pub = fast_publisher(session, keys.state(run_id))
+        self.events_pub = fast_publisher(session, keys.events(run_id))
+        self._start = threading.Event()
+        self._alive: set[str] = set()
+        self._alive_changed = threading.Condition()
+
+    # -- bus callbacks (zenoh threads) -------------------------------------------------
+    def on_command(self, sample: Any) -> None:
+        self.inbox.offer(str(sample.key_expr), sample.payload.to_bytes())
+
+    def on_control(self, sample: Any) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), ControlMsg)
+        except WireError:
+            return
+        if msg.kind == "stop":
+            self.inbox.request_stop(msg.reason or "stop requested")
+        self._start.set()  # a stop before the start must wake wait_for_start too
+
+    def on_token(self, sample: Any) -> None:
+        """Agents' liveliness, seen on the world's own links to them."""
+        import zenoh
+
+        parsed = keys.parse_alive(self.run_id, str(sample.key_expr))
+        if parsed is None or parsed[0] != "agent":
+            return
+        with self._alive_changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(parsed[1])
+            else:
+                self._alive.discard(parsed[1])
+            self._alive_changed.notify_all()
+
+    def wait_for_agents(self, timeout: float) -> bool:
+        """Until every agent's token is seen here: their sensor subscribers reached us first."""
+        wanted = set(self.sim.agent_ids)
+        with self._alive_changed:
+            return self._alive_changed.wait_for(lambda: wanted <= self._alive, timeout)
+
+    def on_remote_event(self, sample: Any) -> None:
+        """Events from the orchestrator (or others) go into events.jsonl too."""
+        try:
+            event = decode(sample.payload.to_bytes(), EventMsg)
+        except WireError:
+            return
+        self.run.event(event.model_dump())
+
+    # -- the run ----------------------------------------------------------------------
+    def emit(self, event: Event) -> None:
+        self.run.event(event)
+        self.events_pub.put(pack(event))
+
+    def wait_for_start(self, timeout: float) -> bool:
+        """Until the orchestrator says start (True), or stop, or the timeout (False)."""
+        return self._start.wait(timeout) and self.inbox.stop_reason is None
+
+    def step(self, deadline: float, policy: str) -> str | None:
+        """One tick; returns a reason to stop, or None."""
+        sim = self.sim
+        self.inbox.open(sim.tick)
+        for reading, pub in zip(sim.readings(), self.sensor_pubs, strict=True):
+            pub.put(pack(sensor_message(reading)))
+        got = self.inbox.wait(deadline)
+        if self.inbox.stop_reason:
+            return self.inbox.stop_reason
+        control, phi = self._assemble(got, policy)
+        for key, reason, count in self.inbox.take_drops():
+            self.emit({"tick": sim.tick, "t": sim.t, "kind": "command_dropped", "key": key,
+                       "reason": reason, "count": count})
+        if control is None:
+            return "an agent missed its deadline and the policy is abort"
+        for event in sim.step(control, phi):
+            self.emit(event)
+        self.state_pub.put(pack(state_message(sim)))
+        return None
+
+    def _assemble(self, got: dict[int, Command], policy: str) -> tuple[Any, Any]:
+        sim = self.sim
+        control = np.empty((sim.n, 2))
+        phi = np.empty(sim.n)
+        for k, agent in enumerate(sim.agent_ids):
+            command = got.get(k)
+            if command is not None:
+                control[k], phi[k] = command.control, command.phi
+                continue
+            self.missed += 1
+            self.emit({"tick": sim.tick, "t": sim.t, "kind": "deadline_missed", "agent": agent,
+                       "policy": policy})
+            if policy == "abort":
+                return None, None
+            control[k] = self.last[k] if policy == "hold" else 0.0
+            phi[k] = np.nan
+        self.last = control
+        return control, phi
+
+
+def serve(
+    scenario: Scenario,
+    run_id: str,
+    out: Path,
+    zenoh_options: ZenohOptions,
+    start_timeout: float = 600.0,
+) -> RunOutcome:
+    """Run the world service until the last tick, a stop request, or SIGTERM."""
+    import zenoh
+
+    lock = scenario.lockstep
+    run = RunDirectory.open(out)
+    with zenoh.open(zenoh_config(zenoh_options)) as session:
+        world = World(session, scenario, run_id, run)
+        remote = zenoh.Locality.REMOTE
+        with (
+            session.declare_subscriber(keys.all_commands(run_id), world.on_command),
+            session.declare_subscriber(keys.control(run_id), world.on_control),
+            session.declare_subscriber(keys.events(run_id), world.on_remote_event,
+                                       allowed_origin=remote),
+            session.liveliness().declare_subscriber(keys.alive_all(run_id), world.on_token,
+                                                    history=True),
+        ):
+            # Declared last: whoever sees this token knows our subscribers are in place.
+            token = session.liveliness().declare_token(keys.alive(run_id, "world", "world"))
+            status, reason = "completed", ""
+            started = time.perf_counter()
+            try:
+                if not world.wait_for_start(start_timeout):
+                    status, reason = "stopped", world.inbox.stop_reason or "never started"
+                elif not world.wait_for_agents(start_timeout):
+                    status, reason = "stopped", "not every agent's token reached the world"
+                else:
+                    started = time.perf_counter()
+                    world.emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "distributed",
+                                "run_id": run_id})
+                    world.state_pub.put(pack(state_message(world.sim)))
+                    status, reason = _loop(world, scenario, lock.deadline, lock.on_miss)
+            except SystemExit:
+                status, reason = "terminated", "the world service received SIGTERM"
+                raise
+            finally:
+                outcome = _finish(world, status, reason, time.perf_counter() - started)
+                token.undeclare()
+    return outcome
+
+
+def _loop(world: World, scenario: Scenario, deadline: float, policy: str) -> tuple[str, str]:
+    sim = world.sim
+    realtime = scenario.time.realtime
+    wall0 = time.perf_counter()
+    while not sim.done:
+        reason = world.step(deadline, policy)
+        if reason:
+            return ("aborted" if "abort" in reason else "stopped"), reason
+        if realtime > 0:
+            ahead = wall0 + sim.tick * sim.dt / realtime - time.perf_counter()
+            if ahead > 0:
+                time.sleep(ahead)  # pacing, not synchronisation
+    return "completed", ""
+
+
+def _finish(world: World, status: str, reason: str, wall: float) -> RunOutcome:
+    sim = world.sim
+    metrics = finish_metrics(sim, wall, status, mode="distributed")
+    metrics.update(missed_deadlines=world.missed, commands_dropped=world.inbox.dropped_total,
+                   run_id=world.run_id, stop_reason=reason)
+    stop = {"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status, "reason": reason}
+    world.run.write_arrays(sim.trajectory(), sim.series.arrays() | {"t": sim.trajectory()["t"]})
+    world.run.write_metrics(metrics)
+    world.emit(stop)
+    world.run.close()
+    return RunOutcome(status, metrics)

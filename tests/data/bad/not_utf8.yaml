@@ -1,0 +1,2 @@
+name: café
+time: {duration: 1.0}

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Install everything into .venv and run the whole test suite: lint, types, tests.
+# Usage: bash tests/run.sh [PYTEST ARGS...]     (from anywhere; CI runs it via .ci/run)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PYTHON" -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --upgrade pip
+.venv/bin/python -m pip install --quiet -e '.[dev]'
+echo "== ruff"
+.venv/bin/ruff check .
+echo "== mypy"
+.venv/bin/mypy
+echo "== pytest"
+.venv/bin/python -m pytest "$@"

@@ -1,0 +1,151 @@
+"""The distributed run end to end: real processes, real Zenoh sessions on loopback."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from proctools import kill_all, tether_processes, wait_until
+from tether_bus.config import ZenohOptions
+from tether_core.errors import SimulationError
+from tether_orchestrator import distributed
+from tether_orchestrator.distributed import run_distributed
+from tether_orchestrator.inprocess import run_inprocess
+from tether_orchestrator.starters import Children
+from tether_schemas.loading import parse_scenario
+from tether_world.rundir import RunDirectory
+
+pytestmark = pytest.mark.e2e
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+
+
+@pytest.fixture(autouse=True)
+def no_orphans() -> Iterator[None]:
+    """Every test leaves no Tether process behind (checked with a deadline)."""
+    before = set(tether_processes())
+    yield
+    try:
+        wait_until(lambda: not (set(tether_processes()) - before), 15.0,
+                   "every Tether process of the test to exit")
+    finally:
+        kill_all(sorted(set(tether_processes()) - before))
+
+
+def small(duration: float = 2.0, n: int = 4) -> dict:  # type: ignore[type-arg]
+    doc = yaml.safe_load((SCENARIOS / "unicycle_rendezvous.yaml").read_text())
+    doc["time"]["duration"] = duration
+    doc["agents"] = doc["agents"][:n]
+    return doc
+
+
+def tether(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tether_cli.main", *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=ROOT)
+
+
+def assert_same_trajectory(run_dir: Path, doc: dict) -> None:  # type: ignore[type-arg]
+    sim, _ = run_inprocess(parse_scenario(doc))
+    reference = sim.trajectory()
+    got = np.load(run_dir / "trajectory.npz")
+    for key in ("t", "pose", "control"):
+        assert got[key].shape == reference[key].shape, key
+        assert got[key].tobytes() == reference[key].tobytes(), f"{key} differs"
+    assert list(got["agent_ids"]) == list(reference["agent_ids"])
+
+
+def test_full_small_run_from_the_command_line(tmp_path: Path) -> None:
+    doc = small()
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    result = tether("run", str(path), "--out", str(tmp_path / "run"))
+    assert result.returncode == 0, result.stderr
+    run = tmp_path / "run"
+    for name in ("scenario.json", "trajectory.npz", "metrics.json", "metrics.npz", "events.jsonl"):
+        assert (run / name).exists(), name
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["mode"] == "distributed" and metrics["status"] == "completed"
+    assert metrics["ticks"] == 20 and metrics["missed_deadlines"] == 0
+    events = [json.loads(x)["kind"] for x in (run / "events.jsonl").read_text().splitlines()]
+    assert events[0] == "run_start" and events[-1] == "run_stop"
+    assert_same_trajectory(run, doc)
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("per_process", [1, 3])
+def test_agents_per_process(tmp_path: Path, per_process: int) -> None:
+    doc = small(n=6)
+    outcome = run_distributed(parse_scenario(doc), RunDirectory.create(tmp_path),
+                              ZenohOptions(), agents_per_process=per_process)
+    assert outcome.status == "completed"
+    hosts = sorted(p.name for p in (tmp_path / "logs").iterdir())
+    assert len(hosts) == 1 + -(-6 // per_process)  # the world and the agent processes
+    assert_same_trajectory(tmp_path, doc)
+
+
+def test_liveliness_deadline_names_the_missing_agents(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    real = distributed.agent_groups
+
+    def without_r2(ids: tuple[str, ...], per: int) -> list[list[str]]:
+        return [[a for a in g if a != "r2"] for g in real(ids, per) if g != ["r2"]]
+
+    monkeypatch.setattr(distributed, "agent_groups", without_r2)
+    with pytest.raises(SimulationError, match=r"never came alive within 3 s: r2"):
+        run_distributed(parse_scenario(small()), RunDirectory.create(tmp_path), ZenohOptions(),
+                        startup_timeout=3.0)
+
+
+def test_killed_agent_ends_the_run_with_a_clear_message(tmp_path: Path) -> None:
+    doc = small(duration=60.0)
+    doc["time"]["realtime"] = 5.0  # slow enough to kill an agent mid-run
+    started: list[Children] = []
+    killed = threading.Event()
+
+    def progress(tick: int, total: int) -> None:
+        if tick >= 5 and not killed.is_set():
+            victim = next(c for c in started[0].children if c.name == "agent-r1")
+            os.kill(victim.process.pid, signal.SIGKILL)
+            killed.set()
+
+    outcome = run_distributed(parse_scenario(doc), RunDirectory.create(tmp_path), ZenohOptions(),
+                              progress=progress, on_started=started.append)
+    assert killed.is_set()
+    assert outcome.status == "stopped"
+    assert "agent-r1 process was killed by signal 9" in outcome.metrics["stop_reason"]
+    assert 5 <= outcome.metrics["ticks"] < 600
+    traj = np.load(tmp_path / "trajectory.npz")
+    assert traj["pose"].shape[0] == outcome.metrics["ticks"] + 1
+    last = json.loads((tmp_path / "events.jsonl").read_text().splitlines()[-1])
+    assert last["kind"] == "run_stop" and last["status"] == "stopped"
+
+
+def test_two_runs_at_once_do_not_disturb_each_other(tmp_path: Path) -> None:
+    docs = []
+    procs = []
+    for k in range(2):
+        doc = small(duration=3.0)
+        doc["seed"] = k
+        for agent in doc["agents"]:
+            agent.pop("start")
+        docs.append(doc)
+        path = tmp_path / f"s{k}.yaml"
+        path.write_text(yaml.safe_dump(doc))
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
+             str(tmp_path / f"run{k}"), "-q"], cwd=ROOT))
+    for p in procs:
+        assert p.wait(timeout=120) == 0
+    for k, doc in enumerate(docs):
+        assert_same_trajectory(tmp_path / f"run{k}", copy.deepcopy(doc))
