@@ -13,19 +13,19 @@ R, D2, D1 = 2.0, 0.4, 0.4
 
 
 def b(d: float) -> float:
-    return float(connectivity(np.array([d]), R, D2)[0][0])
+    return connectivity(d, R, D2)[0]
 
 
 def db(d: float) -> float:
-    return float(connectivity(np.array([d]), R, D2)[1][0])
+    return connectivity(d, R, D2)[1]
 
 
 def B(d: float) -> float:
-    return float(collision(np.array([d]), D1)[0][0])
+    return collision(d, D1)[0]
 
 
 def dB(d: float) -> float:
-    return float(collision(np.array([d]), D1)[1][0])
+    return collision(d, D1)[1]
 
 
 def test_connectivity_pieces() -> None:
@@ -76,7 +76,9 @@ def test_product_gradient_with_zero_factors(values: list[float], zeros: int) -> 
     rng = np.random.default_rng(len(values) + zeros)
     vals = np.array(values + [0.0] * min(zeros, 2))
     grads = rng.normal(size=(len(vals), 2))
-    beta, dbeta = product_with_gradient(vals, grads)
+    beta, gx, gy = product_with_gradient(
+        [(float(v), float(g[0]), float(g[1])) for v, g in zip(vals, grads, strict=True)])
+    dbeta = np.array([gx, gy])
     expected = np.zeros(2)
     for k in range(len(vals)):
         expected += grads[k] * np.prod(np.delete(vals, k))

@@ -62,7 +62,8 @@ def test_gradient_matches_finite_differences(world) -> None:  # type: ignore[no-
     # A formation neighbour at or past R_s makes phi = 1 flat; the kink at R_s itself
     # (slope -2/delta2 on one side, 0 on the other) has no derivative to compare.
     assume(np.all(np.abs(dists - RS) > 1e-5))
-    _phi, grad = formation_phi(reading_for(me, others, obstacles, workspace_radius=RW), p)
+    _, gx, gy = formation_phi(reading_for(me, others, obstacles, workspace_radius=RW), p)
+    grad = np.array([gx, gy])
     fd = central_difference(lambda x: phi_at(x, others, obstacles, p), me)
     np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
 
@@ -79,9 +80,9 @@ def test_phi_zero_at_the_formation() -> None:
     others = np.array([[1.0, 0.0], [0.0, 1.0]])
     # c_ij = q_i - q_j at the formation
     p = params({"a1": (-1.0, 0.0), "a2": (0.0, -1.0)})
-    phi, grad = formation_phi(reading_for(me, others), p)
+    phi, gx, gy = formation_phi(reading_for(me, others), p)
     assert phi == 0.0
-    np.testing.assert_array_equal(grad, [0.0, 0.0])
+    assert (gx, gy) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize(
@@ -106,7 +107,7 @@ def test_phi_is_one_where_a_constraint_is_touched(case: str) -> None:
         me = np.array([RW, 0.0])
         others = me + np.array([[-1.0, 0.0]])
     p = params({"a1": (0.5, 0.5)})
-    phi, _grad = formation_phi(reading_for(me, others, obstacles, workspace_radius=rw), p)
+    phi = formation_phi(reading_for(me, others, obstacles, workspace_radius=rw), p)[0]
     assert phi == 1.0
     u, _ = formation_control(reading_for(me, others, obstacles, workspace_radius=rw), p)
     assert np.all(np.isfinite(u))
@@ -118,5 +119,5 @@ def test_control_descends_phi() -> None:
     p = params({"a1": (-1.0, 0.0), "a2": (0.5, -1.0)})
     r = reading_for(me, others)
     u, phi = formation_control(r, p)
-    after = formation_phi(reading_for(me + 1e-3 * u, others), p)[0]
+    after = formation_phi(reading_for(me + 1e-3 * np.array(u), others), p)[0]
     assert after < phi

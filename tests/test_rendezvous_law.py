@@ -42,7 +42,8 @@ def test_dipolar_gradient(x: float, y: float, alpha: float, goal_heading: float)
     def phi(q: np.ndarray) -> float:
         return dipolar_phi(alone(q), p)[0]
 
-    value, grad = dipolar_phi(alone(me), p)
+    value, gx, gy = dipolar_phi(alone(me), p)
+    grad = np.array([gx, gy])
     assert 0.0 <= value <= 1.0
     np.testing.assert_allclose(grad, central_difference(phi, me), rtol=1e-4, atol=1e-6)
 
@@ -80,7 +81,8 @@ def test_consensus_gradient(world, alpha: float) -> None:  # type: ignore[no-unt
     def phi(q: np.ndarray) -> float:
         return consensus_phi(reading_for(q, others, workspace_radius=RW), p)[0]
 
-    value, grad = consensus_phi(reading_for(me, others, workspace_radius=RW), p)
+    value, gx, gy = consensus_phi(reading_for(me, others, workspace_radius=RW), p)
+    grad = np.array([gx, gy])
     assert 0.0 <= value <= 1.0
     np.testing.assert_allclose(grad, central_difference(phi, me), rtol=1e-4, atol=1e-6)
 
@@ -92,15 +94,15 @@ def test_consensus_phi_is_one_at_the_sensing_radius() -> None:
 
 
 def test_atan2_zero_zero_is_current_heading() -> None:
-    assert desired_heading(np.zeros(2), 1.25) == 1.25
-    assert desired_heading(np.array([-1.0, 0.0]), 3.0) == 0.0
-    assert desired_heading(np.array([0.0, -2.0]), 0.0) == pytest.approx(math.pi / 2)
+    assert desired_heading(0.0, 0.0, 1.25) == 1.25
+    assert desired_heading(-1.0, 0.0, 3.0) == 0.0
+    assert desired_heading(0.0, -2.0, 0.0) == pytest.approx(math.pi / 2)
 
 
 def test_lone_follower_holds_still() -> None:
     r = reading_for(np.zeros(2), np.zeros((0, 2)), workspace_radius=RW, heading=0.7)
     control, phi, memory = rendezvous_control(r, params(False), None)
-    np.testing.assert_array_equal(control, [0.0, 0.0])
+    assert control == (0.0, 0.0)
     assert phi == 0.0 and memory.theta_d == 0.7
 
 
@@ -108,8 +110,9 @@ def test_v_and_w_follow_the_paper() -> None:
     p = params(True)
     me = np.array([2.0, 1.0])
     r = reading_for(me, np.zeros((0, 2)), workspace_radius=RW, heading=0.4, informed=True)
-    _, grad = dipolar_phi(r, p)
-    theta_d = math.atan2(-grad[1], -grad[0])
+    _, gx, gy = dipolar_phi(r, p)
+    grad = np.array([gx, gy])
+    theta_d = math.atan2(-gy, -gx)
     control, _, memory = rendezvous_control(r, p, None)
     err = 0.4 - theta_d
     assert control[0] == pytest.approx(p.gain_linear * np.linalg.norm(grad) * math.cos(err))

@@ -42,7 +42,7 @@ def test_edge_break_and_restore_events() -> None:
     reading = sim.readings()[0]
     command = make_controller(sim.scenario, "a0").step(reading)
     assert command.phi == 1.0
-    np.testing.assert_array_equal(command.control, [0.0, 0.0])
+    assert command.control == (0.0, 0.0)
     events = sim.step(np.array([[0.0, 0.0], [-3.0, 0.0], [0.0, 0.0]]))
     assert [e["kind"] for e in events] == ["edge_restore"]
     assert sim.metrics()["edges_broken"] == 1

@@ -2,28 +2,30 @@
 
 Each hosted agent subscribes only to its own sensor key and publishes only on
 its own command key, with its own controller (and its own state). A host with
-one agent is exactly `tether agent`. Samples from all of a host's
-subscriptions go through one queue to the main thread, which computes and
-answers; zenoh's threads only enqueue.
+one agent is exactly `tether agent`. Each reading is answered in its
+subscriber's callback: zenoh runs every callback subscriber on its own thread,
+one sample after another, so an agent's readings are handled in order and no
+hand-off to another thread sits on the lock-step's critical path. The main
+thread only waits for the end of the run (or a signal).
 """
 
 from __future__ import annotations
 
-import queue
+import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
 from tether_bus.codec import WireError, command_message, decode, pack, reading_from
-from tether_bus.config import ZenohOptions, fast_publisher, zenoh_config
+from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_core.controllers import Controller, make_controller
 from tether_schemas.wire import EventMsg, SensorMsg
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
 
-# How often the main thread looks up from an empty queue, so that Ctrl-C and
-# SIGTERM are handled promptly (Queue.get is not interrupted by signals).
+# How often the main thread looks up from its wait, so that Ctrl-C and SIGTERM
+# are handled promptly.
 _POLL_S = 0.2
 
 
@@ -36,9 +38,10 @@ class HostedAgent:
         self.publisher = publisher
         self.dropped = 0
 
-    def handle(self, payload: bytes) -> None:
+    def on_sensor(self, sample: Any) -> None:
+        """A reading on our own sensor key (zenoh's thread): answer it."""
         try:
-            reading = reading_from(decode(payload, SensorMsg))
+            reading = reading_from(decode(sample.payload.to_bytes(), SensorMsg))
         except WireError:
             self.dropped += 1  # garbage on our own sensor key: ignore it, keep going
             return
@@ -53,36 +56,27 @@ def run_host(
     on_ready: Callable[[], None] | None = None,
 ) -> None:
     """Serve ``agent_ids`` until the run stops (run_stop event) or the process is told to end."""
-    import zenoh
 
     unknown = [a for a in agent_ids if a not in scenario.agent_ids]
     if unknown:
         raise ValueError(f"agents {', '.join(unknown)} are not in scenario {scenario.name}")
-    inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
-    done = False
+    done = threading.Event()
 
     def on_event(sample: Any) -> None:
-        nonlocal done
         try:
             if decode(sample.payload.to_bytes(), EventMsg).kind == "run_stop":
-                done = True
-                inbox.put(("", b""))
+                done.set()
         except WireError:
             pass
 
-    with zenoh.open(zenoh_config(zenoh_options)) as session:
-        agents = {
-            a: HostedAgent(a, make_controller(scenario, a),
-                           fast_publisher(session, keys.command(run_id, a)))
-            for a in agent_ids
-        }
-        subscribers = [
-            session.declare_subscriber(
-                keys.sensor(run_id, a),
-                lambda s, a=a: inbox.put((a, s.payload.to_bytes())),  # type: ignore[misc]
-            )
+    with open_session(zenoh_options) as session:
+        agents = [
+            HostedAgent(a, make_controller(scenario, a),
+                        fast_publisher(session, keys.command(run_id, a)))
             for a in agent_ids
         ]
+        subscribers = [session.declare_subscriber(keys.sensor(run_id, agent.ident),
+                                                  agent.on_sensor) for agent in agents]
         events = session.declare_subscriber(keys.events(run_id), on_event)
         # Tokens last: whoever sees an agent's token knows its subscriber is in place.
         tokens = [session.liveliness().declare_token(keys.alive(run_id, "agent", a))
@@ -90,13 +84,8 @@ def run_host(
         if on_ready is not None:
             on_ready()
         try:
-            while not done:
-                try:
-                    ident, payload = inbox.get(timeout=_POLL_S)
-                except queue.Empty:
-                    continue
-                if ident:
-                    agents[ident].handle(payload)
+            while not done.wait(_POLL_S):
+                pass
         finally:
             for token in tokens:
                 token.undeclare()

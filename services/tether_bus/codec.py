@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Any, TypeVar
 
 import msgpack
-import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from tether_core.controllers import Command
@@ -56,33 +55,33 @@ def sensor_message(r: SensorReading) -> dict[str, Any]:
         "tick": r.tick,
         "t": r.t,
         "neighbor_ids": list(r.neighbor_ids),
-        "neighbor_rel": r.neighbor_rel.tolist(),
-        "neighbor_heading": r.neighbor_heading.tolist(),
-        "obstacle_rel": r.obstacle_rel.tolist(),
-        "boundary": r.boundary.tolist(),
+        "neighbor_rel": r.neighbor_rel,
+        "neighbor_heading": r.neighbor_heading,
+        "obstacle_rel": r.obstacle_rel,
+        "boundary": r.boundary,
         "heading": r.heading,
-        "position": None if r.position is None else r.position.tolist(),
+        "position": r.position,
     }
 
 
 def reading_from(msg: SensorMsg) -> SensorReading:
-    """Back from the wire to the reading the controllers take."""
+    """Back from the wire to the reading the controllers take (the same floats)."""
     return SensorReading(
         tick=msg.tick,
         t=msg.t,
         neighbor_ids=tuple(msg.neighbor_ids),
-        neighbor_rel=np.array(msg.neighbor_rel, dtype=np.float64).reshape(-1, 2),
-        neighbor_heading=np.array(msg.neighbor_heading, dtype=np.float64),
-        obstacle_rel=np.array(msg.obstacle_rel, dtype=np.float64).reshape(-1, 2),
-        boundary=np.array(msg.boundary, dtype=np.float64),
+        neighbor_rel=msg.neighbor_rel,
+        neighbor_heading=msg.neighbor_heading,
+        obstacle_rel=msg.obstacle_rel,
+        boundary=msg.boundary,
         heading=msg.heading,
-        position=None if msg.position is None else np.array(msg.position, dtype=np.float64),
+        position=msg.position,
     )
 
 
 def command_message(c: Command) -> dict[str, Any]:
-    return {"kind": "command", "tick": c.tick, "control": c.control.tolist(), "phi": c.phi}
+    return {"kind": "command", "tick": c.tick, "control": list(c.control), "phi": c.phi}
 
 
 def command_from(msg: CommandMsg) -> Command:
-    return Command(msg.tick, np.array(msg.control, dtype=np.float64), msg.phi)
+    return Command(msg.tick, msg.control, msg.phi)

@@ -102,3 +102,25 @@ def fast_publisher(session: Any, key: str) -> Any:
     return session.declare_publisher(
         key, express=True, congestion_control=zenoh.CongestionControl.BLOCK
     )
+
+
+_session_opened = False
+
+
+def open_session(options: ZenohOptions) -> Any:
+    """``zenoh.open`` with our configuration; use it as ``with open_session(o) as session:``.
+
+    It also remembers that this process has had a session: zenoh is not
+    fork-safe once one has been opened (even if closed), see
+    tether_orchestrator.starters.
+    """
+    import zenoh
+
+    global _session_opened
+    _session_opened = True
+    return zenoh.open(zenoh_config(options))
+
+
+def session_opened() -> bool:
+    """Whether this process has ever opened a zenoh session."""
+    return _session_opened

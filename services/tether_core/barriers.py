@@ -1,7 +1,9 @@
 """The paper's constraint factors b_ij (connectivity) and B_ik (collision), with derivatives.
 
-Both are piecewise quadratics of a distance d. Each function returns the value
-and the derivative with respect to d, vectorised over an array of distances.
+Both are piecewise quadratics of a distance d; each function returns the value
+and the derivative with respect to d. They work on Python floats: an agent
+has a handful of neighbours, and scalar arithmetic on so few values is several
+times faster than numpy's per-call overhead.
 
 * ``connectivity(d, R, delta2)`` is b_ij: 1 inside ``R - delta2``, a quadratic
   in the escape region, 0 from ``R`` on. It is C^1 at ``R - delta2``; at ``R``
@@ -15,45 +17,54 @@ and the derivative with respect to d, vectorised over an array of distances.
 
 from __future__ import annotations
 
-import numpy as np
+# (value, d value / dx, d value / dy) of one constraint factor, w.r.t. the agent's position
+Factor = tuple[float, float, float]
 
-from tether_core.geometry import FloatArray
 
-
-def connectivity(d: FloatArray, radius: float, delta2: float) -> tuple[FloatArray, FloatArray]:
+def connectivity(d: float, radius: float, delta2: float) -> tuple[float, float]:
     """b_ij and db_ij/dd for sensing radius ``radius`` and buffer ``delta2``."""
+    if d <= radius - delta2:
+        return 1.0, 0.0
+    if d >= radius:
+        return 0.0, 0.0
     s = d + 2.0 * delta2 - radius
-    ring = (d > radius - delta2) & (d < radius)
-    value = np.where(d <= radius - delta2, 1.0, 0.0)
-    value = np.where(ring, -(s * s) / (delta2 * delta2) + 2.0 * s / delta2, value)
-    slope = np.where(ring, -2.0 * s / (delta2 * delta2) + 2.0 / delta2, 0.0)
-    return value, slope
+    sq = delta2 * delta2
+    return -(s * s) / sq + 2.0 * s / delta2, -2.0 * s / sq + 2.0 / delta2
 
 
-def collision(d: FloatArray, delta1: float) -> tuple[FloatArray, FloatArray]:
+def collision(d: float, delta1: float) -> tuple[float, float]:
     """B_ik and dB_ik/dd for collision buffer ``delta1``."""
-    near = (d > 0.0) & (d < delta1)
-    value = np.where(d >= delta1, 1.0, 0.0)
-    value = np.where(near, -(d * d) / (delta1 * delta1) + 2.0 * d / delta1, value)
-    slope = np.where(near, -2.0 * d / (delta1 * delta1) + 2.0 / delta1, 0.0)
-    return value, slope
+    if d >= delta1:
+        return 1.0, 0.0
+    if d <= 0.0:
+        return 0.0, 0.0
+    sq = delta1 * delta1
+    return -(d * d) / sq + 2.0 * d / delta1, -2.0 * d / sq + 2.0 / delta1
 
 
-def product_with_gradient(values: FloatArray, grads: FloatArray) -> tuple[float, FloatArray]:
+def distance_factor(value: float, slope: float, rx: float, ry: float, d: float) -> Factor:
+    """A factor f(|p_k - p_i|) with its gradient w.r.t. p_i: -f'(d) (p_k - p_i) / d."""
+    if d <= 0.0:
+        return value, 0.0, 0.0
+    k = -slope / d
+    return value, k * rx, k * ry
+
+
+def product_with_gradient(factors: list[Factor]) -> tuple[float, float, float]:
     """beta = prod f_k and grad beta = sum_k grad f_k * prod_{l != k} f_l.
 
     Computed with prefix and suffix products rather than beta / f_k, so that a
     factor that is exactly 0 (a touched constraint) still gives the right gradient.
-    ``values`` is (n,), ``grads`` is (n, 2).
     """
-    n = values.shape[0]
-    if n == 0:
-        return 1.0, np.zeros(2)
-    prefix = np.ones(n)
-    suffix = np.ones(n)
-    if n > 1:
-        prefix[1:] = np.cumprod(values[:-1])
-        suffix[:-1] = np.cumprod(values[::-1][:-1])[::-1]
-    others = prefix * suffix
-    beta = float(prefix[-1] * values[-1])
-    return beta, (grads * others[:, None]).sum(axis=0)
+    n = len(factors)
+    prefix = [1.0] * (n + 1)
+    for k, f in enumerate(factors):
+        prefix[k + 1] = prefix[k] * f[0]
+    suffix = 1.0
+    gx = gy = 0.0
+    for k in range(n - 1, -1, -1):
+        others = prefix[k] * suffix
+        gx += factors[k][1] * others
+        gy += factors[k][2] * others
+        suffix *= factors[k][0]
+    return prefix[n], gx, gy

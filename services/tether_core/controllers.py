@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 from tether_core.formation import FormationParams, formation_control
-from tether_core.geometry import FloatArray
 from tether_core.rendezvous import HeadingMemory, RendezvousParams, rendezvous_control
 from tether_core.sensing import SensorReading
 
@@ -24,7 +23,7 @@ class Command:
     """An agent's answer to one reading: the control vector and phi_i (diagnostic)."""
 
     tick: int
-    control: FloatArray  # (2,): [ux, uy] or [v, w]
+    control: tuple[float, float]  # [ux, uy] or [v, w]
     phi: float
 
 

@@ -8,12 +8,17 @@ the control is u_i = -K grad phi_i. Everything comes from one agent's reading.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from tether_core.barriers import collision, connectivity, product_with_gradient
-from tether_core.geometry import FloatArray, norms
+from tether_core.barriers import (
+    Factor,
+    collision,
+    connectivity,
+    distance_factor,
+    product_with_gradient,
+)
 from tether_core.navigation import phi_and_gradient
 from tether_core.sensing import SensorReading
 
@@ -34,64 +39,54 @@ class FormationParams:
         object.__setattr__(self, "_order", tuple(sorted(self.offsets)))
 
 
-def _distance_factors(
-    rel: FloatArray, d: FloatArray, value: FloatArray, slope: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Keep the active factors (value < 1) and their gradients w.r.t. q_i.
-
-    d/dq_i of f(|q_k - q_i|) = f'(d) * (q_i - q_k) / d = -f'(d) * rel / d.
-    Factors equal to 1 have zero slope and leave the product unchanged, so
-    dropping them changes no bit of beta or its gradient.
-    """
-    active = value < 1.0
-    rel, d, value, slope = rel[active], d[active], value[active], slope[active]
-    safe = np.where(d > 0.0, d, 1.0)
-    grads = -(slope / safe)[:, None] * rel
-    return value, grads
+def collision_factors(
+    rel: Sequence[Sequence[float]], delta1: float, into: list[Factor]
+) -> None:
+    """Append B_ik for every point in ``rel`` (p_k - p_i) that is inside the buffer."""
+    for rx, ry in rel:
+        d = math.sqrt(rx * rx + ry * ry)
+        if d < delta1:  # B = 1 with zero slope otherwise: leaves the product unchanged
+            into.append(distance_factor(*collision(d, delta1), rx, ry, d))
 
 
-def boundary_factor(boundary: FloatArray, delta1: float) -> tuple[FloatArray, FloatArray]:
+def boundary_factor(boundary: Sequence[float], delta1: float, into: list[Factor]) -> None:
     """B_i0 from the boundary vector w (nearest boundary point - q_i): d_i0 = |w|."""
-    rel = boundary.reshape(1, 2)
-    d = norms(rel)
-    value, slope = collision(d, delta1)
-    return _distance_factors(rel, d, value, slope)
+    collision_factors([boundary], delta1, into)
 
 
-def formation_phi(reading: SensorReading, p: FormationParams) -> tuple[float, FloatArray]:
-    """phi_i and grad phi_i for one agent's reading.
+def formation_phi(reading: SensorReading, p: FormationParams) -> tuple[float, float, float]:
+    """phi_i and grad phi_i (phi, dphi/dx, dphi/dy) for one agent's reading.
 
     A formation neighbour the sensor cannot see is a broken constraint
     (b_ij = 0): phi_i = 1 and the gradient is zero, so the agent holds still.
     """
     index = {j: k for k, j in enumerate(reading.neighbor_ids)}
     if any(j not in index for j in p._order):
-        return 1.0, np.zeros(2)
+        return 1.0, 0.0, 0.0
     rel = reading.neighbor_rel
-    d = norms(rel)
-    f_idx = np.array([index[j] for j in p._order], dtype=np.intp)
-    c = np.array([p.offsets[j] for j in p._order], dtype=np.float64).reshape(-1, 2)
-    err = -rel[f_idx] - c  # q_i - q_j - c_ij
-    gamma = float((err * err).sum())
-    dgamma = 2.0 * err.sum(axis=0)
-
-    b_val, b_slope = connectivity(d[f_idx], p.sensing_radius, p.connectivity_buffer)
-    factors = [
-        boundary_factor(reading.boundary, p.collision_buffer),
-        _distance_factors(rel[f_idx], d[f_idx], b_val, b_slope),
-        _distance_factors(rel, d, *collision(d, p.collision_buffer)),
-    ]
-    obs = reading.obstacle_rel
-    if len(obs):
-        d_obs = norms(obs)
-        factors.append(_distance_factors(obs, d_obs, *collision(d_obs, p.collision_buffer)))
-    values = np.concatenate([f[0] for f in factors])
-    grads = np.concatenate([f[1] for f in factors]).reshape(-1, 2)
-    beta, dbeta = product_with_gradient(values, grads)
-    return phi_and_gradient(gamma, dgamma, beta, dbeta, p.alpha)
+    gamma = sx = sy = 0.0
+    factors: list[Factor] = []
+    boundary_factor(reading.boundary, p.collision_buffer, factors)
+    for j in p._order:
+        rx, ry = rel[index[j]]
+        cx, cy = p.offsets[j]
+        ex, ey = -rx - cx, -ry - cy  # q_i - q_j - c_ij
+        gamma += ex * ex + ey * ey
+        sx += ex
+        sy += ey
+        d = math.sqrt(rx * rx + ry * ry)
+        b, slope = connectivity(d, p.sensing_radius, p.connectivity_buffer)
+        if b < 1.0:
+            factors.append(distance_factor(b, slope, rx, ry, d))
+    collision_factors(rel, p.collision_buffer, factors)
+    collision_factors(reading.obstacle_rel, p.collision_buffer, factors)
+    beta, bx, by = product_with_gradient(factors)
+    return phi_and_gradient(gamma, (2.0 * sx, 2.0 * sy), beta, (bx, by), p.alpha)
 
 
-def formation_control(reading: SensorReading, p: FormationParams) -> tuple[FloatArray, float]:
+def formation_control(
+    reading: SensorReading, p: FormationParams
+) -> tuple[tuple[float, float], float]:
     """u_i = -K grad phi_i, and phi_i for diagnostics."""
-    phi, grad = formation_phi(reading, p)
-    return -p.gain * grad, phi
+    phi, gx, gy = formation_phi(reading, p)
+    return (-p.gain * gx, -p.gain * gy), phi

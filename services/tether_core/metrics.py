@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from tether_core.geometry import FloatArray, norms, wrap_angles
+from tether_core.sensing import DENSE_MAX, upper_pairs
 
 # Above this many agents a dense eigensolve per tick costs more than the run;
 # connectivity is then still exact (graph components) and lambda_2 is NaN.
@@ -39,6 +40,15 @@ def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
     """Whether the graph is connected, by its components (exact, unlike lambda_2 > 0 in floats)."""
     if n < 2:
         return True
+    if n <= DENSE_MAX:
+        # Reachability by repeated squaring: log2(n) small matrix products.
+        reach = np.eye(n)
+        reach[pi, pj] = 1.0
+        while True:
+            grown = ((reach @ reach) > 0).astype(np.float64)
+            if np.array_equal(grown, reach):
+                return bool(reach[0].all())
+            reach = grown
     graph = coo_matrix((np.ones(len(pi)), (pi, pj)), shape=(n, n))
     count, _ = connected_components(graph, directed=False)
     return bool(count == 1)
@@ -46,8 +56,12 @@ def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
 
 def min_pair_distance(positions: FloatArray) -> float:
     """Smallest distance between two agents (inf for a single agent)."""
-    if len(positions) < 2:
+    n = len(positions)
+    if n < 2:
         return float("inf")
+    if n <= DENSE_MAX:
+        i, j = upper_pairs(n)
+        return float(norms(positions[j] - positions[i]).min())
     d, _ = cKDTree(positions).query(positions, k=2)
     return float(d[:, 1].min())
 
@@ -56,6 +70,9 @@ def min_obstacle_distance(positions: FloatArray, obstacles: FloatArray) -> float
     """Smallest agent-obstacle distance (inf without obstacles)."""
     if len(obstacles) == 0:
         return float("inf")
+    if len(positions) * len(obstacles) <= DENSE_MAX * 64:
+        rel = obstacles[None, :, :] - positions[:, None, :]
+        return float(np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2).min())
     d, _ = cKDTree(obstacles).query(positions, k=1)
     return float(np.min(d))
 

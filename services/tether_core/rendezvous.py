@@ -20,11 +20,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from tether_core.barriers import connectivity, product_with_gradient
+from tether_core.barriers import (
+    Factor,
+    connectivity,
+    distance_factor,
+    product_with_gradient,
+)
 from tether_core.formation import boundary_factor
-from tether_core.geometry import FloatArray, norms, wrap_angle
+from tether_core.geometry import wrap_angle
 from tether_core.navigation import phi_and_gradient
 from tether_core.sensing import SensorReading
 
@@ -46,37 +49,40 @@ class RendezvousParams:
     heading_mode: str = "paper"
 
 
-def dipolar_phi(reading: SensorReading, p: RendezvousParams) -> tuple[float, FloatArray]:
+def dipolar_phi(reading: SensorReading, p: RendezvousParams) -> tuple[float, float, float]:
     """phi_d and its gradient for an informed robot (it knows its own position)."""
     if reading.position is None:
         raise ValueError("an informed robot's reading must carry its own position")
-    e = reading.position - np.array(p.goal)
-    n = np.array([math.cos(p.goal_heading), math.sin(p.goal_heading)])
-    gamma = float(e @ e)
-    dgamma = 2.0 * e
-    s = float(e @ n)
+    ex = reading.position[0] - p.goal[0]
+    ey = reading.position[1] - p.goal[1]
+    nx, ny = math.cos(p.goal_heading), math.sin(p.goal_heading)
+    gamma = ex * ex + ey * ey
+    s = ex * nx + ey * ny
     h = p.epsilon + s * s
-    dh = 2.0 * s * n
-    values, grads = boundary_factor(reading.boundary, p.collision_buffer)
-    beta_d, dbeta_d = product_with_gradient(values, grads.reshape(-1, 2))
+    factors: list[Factor] = []
+    boundary_factor(reading.boundary, p.collision_buffer, factors)
+    beta_d, bx, by = product_with_gradient(factors)
     # H_d * beta_d plays the role of beta in phi = gamma / (gamma^alpha + beta)^(1/alpha).
-    return phi_and_gradient(gamma, dgamma, h * beta_d, beta_d * dh + h * dbeta_d, p.alpha)
+    dbeta = (beta_d * 2.0 * s * nx + h * bx, beta_d * 2.0 * s * ny + h * by)
+    return phi_and_gradient(gamma, (2.0 * ex, 2.0 * ey), h * beta_d, dbeta, p.alpha)
 
 
-def consensus_phi(reading: SensorReading, p: RendezvousParams) -> tuple[float, FloatArray]:
+def consensus_phi(reading: SensorReading, p: RendezvousParams) -> tuple[float, float, float]:
     """phi_f and its gradient for a follower, over every sensed neighbour."""
-    rel = reading.neighbor_rel
-    if len(rel) == 0:
-        return 0.0, np.zeros(2)
-    gamma = float((rel * rel).sum())
-    dgamma = -2.0 * rel.sum(axis=0)
-    d = norms(rel)
-    value, slope = connectivity(d, p.sensing_radius, p.connectivity_buffer)
-    active = value < 1.0
-    safe = np.where(d[active] > 0.0, d[active], 1.0)
-    grads = -(slope[active] / safe)[:, None] * rel[active]
-    beta, dbeta = product_with_gradient(value[active], grads)
-    return phi_and_gradient(gamma, dgamma, beta, dbeta, p.alpha)
+    gamma = sx = sy = 0.0
+    factors: list[Factor] = []
+    for rx, ry in reading.neighbor_rel:
+        gamma += rx * rx + ry * ry
+        sx += rx
+        sy += ry
+        d = math.sqrt(rx * rx + ry * ry)
+        b, slope = connectivity(d, p.sensing_radius, p.connectivity_buffer)
+        if b < 1.0:
+            factors.append(distance_factor(b, slope, rx, ry, d))
+    if not reading.neighbor_rel:
+        return 0.0, 0.0, 0.0
+    beta, bx, by = product_with_gradient(factors)
+    return phi_and_gradient(gamma, (-2.0 * sx, -2.0 * sy), beta, (bx, by), p.alpha)
 
 
 @dataclass
@@ -88,9 +94,8 @@ class HeadingMemory:
     theta_d: float
 
 
-def desired_heading(grad: FloatArray, heading: float) -> float:
+def desired_heading(gx: float, gy: float, heading: float) -> float:
     """theta_d = atan2(-dphi/dy, -dphi/dx), with atan2(0, 0) taken as the current heading."""
-    gx, gy = float(grad[0]), float(grad[1])
     if gx == 0.0 and gy == 0.0:
         return heading
     return math.atan2(-gy, -gx)
@@ -98,7 +103,7 @@ def desired_heading(grad: FloatArray, heading: float) -> float:
 
 def rendezvous_control(
     reading: SensorReading, p: RendezvousParams, memory: HeadingMemory | None
-) -> tuple[FloatArray, float, HeadingMemory]:
+) -> tuple[tuple[float, float], float, HeadingMemory]:
     """[v, w], phi_i and the memory for the next tick.
 
     d(theta_d)/dt is the backward difference against the previous tick; with no
@@ -107,9 +112,9 @@ def rendezvous_control(
     from the flow line to its arrival heading as it arrives, and the rate is
     that of theta_ref.
     """
-    phi, grad = dipolar_phi(reading, p) if p.informed else consensus_phi(reading, p)
+    phi, gx, gy = dipolar_phi(reading, p) if p.informed else consensus_phi(reading, p)
     theta = reading.heading
-    theta_d = desired_heading(grad, theta)
+    theta_d = desired_heading(gx, gy, theta)
     direction = 1.0
     theta_ref = theta_d
     if p.heading_mode == "reverse":
@@ -120,10 +125,10 @@ def rendezvous_control(
         rate = wrap_angle(theta_ref - memory.theta_d) / (reading.t - memory.t)
     else:
         rate = 0.0
-    g = math.sqrt(float(grad @ grad))
+    g = math.sqrt(gx * gx + gy * gy)
     v = direction * p.gain_linear * g * math.cos(wrap_angle(theta - theta_d))
     w = -p.gain_angular * wrap_angle(theta - theta_ref) + rate
-    return np.array([v, w]), phi, HeadingMemory(reading.tick, reading.t, theta_ref)
+    return (v, w), phi, HeadingMemory(reading.tick, reading.t, theta_ref)
 
 
 def _drive_backwards(
@@ -140,8 +145,8 @@ def _drive_backwards(
     """
     if p.informed:
         assert reading.position is not None
-        side = (float(reading.position[0]) - p.goal[0]) * math.cos(p.goal_heading) + (
-            float(reading.position[1]) - p.goal[1]
+        side = (reading.position[0] - p.goal[0]) * math.cos(p.goal_heading) + (
+            reading.position[1] - p.goal[1]
         ) * math.sin(p.goal_heading)
         return side > 0.0
     return abs(wrap_angle(theta - theta_d)) > math.pi / 2
@@ -160,17 +165,17 @@ def _arrival_blend(reading: SensorReading, p: RendezvousParams, theta_d: float) 
     """
     if p.informed:
         assert reading.position is not None
-        dx = float(reading.position[0]) - p.goal[0]
-        dy = float(reading.position[1]) - p.goal[1]
+        dx = reading.position[0] - p.goal[0]
+        dy = reading.position[1] - p.goal[1]
         distance = math.sqrt(dx * dx + dy * dy)
         scale, target = 0.5 * math.sqrt(p.epsilon), p.goal_heading
     else:
         rel = reading.neighbor_rel
-        if len(rel) == 0:
+        if not rel:
             return theta_d
-        distance = math.sqrt(float((rel * rel).sum()) / len(rel))
-        absolute = reading.heading + reading.neighbor_heading
-        target = math.atan2(float(np.sin(absolute).sum()), float(np.cos(absolute).sum()))
+        distance = math.sqrt(sum(x * x + y * y for x, y in rel) / len(rel))
+        absolute = [reading.heading + h for h in reading.neighbor_heading]
+        target = math.atan2(sum(map(math.sin, absolute)), sum(map(math.cos, absolute)))
         scale = _FOLLOWER_ARRIVAL
     weight = math.exp(-((distance / scale) ** 2))
     hx = (1.0 - weight) * math.cos(theta_d) + weight * math.cos(target)

@@ -1,4 +1,4 @@
-"""The range sensor: what each agent sees of the true state (world side, pure numpy).
+"""The range sensor: what each agent sees of the true state (world side).
 
 An agent's reading holds only local information (DESIGN.md): relative
 positions (and, for unicycles, relative headings) of the agents within the
@@ -6,38 +6,67 @@ sensing radius, relative positions of the obstacles within it, the vector to
 the nearest point of the workspace boundary, its own compass heading and, for
 informed agents only, its own absolute position.
 
-Neighbours are found with a k-d tree (O(N log N)), then every candidate is
-re-tested with :func:`tether_core.geometry.norms`, so inclusion (d <= R_s)
-agrees to the last bit with the distances the controllers compute.
+Candidate pairs come from all pairs for small groups and from a k-d tree
+(O(N log N)) for large ones; either way every candidate is re-tested with
+:func:`tether_core.geometry.norms`, so inclusion (d <= R_s) is the same bit for
+bit whichever way it was found, and agrees with the distances the controllers
+compute (``math.sqrt(x * x + y * y)``, the same IEEE operations).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cache
+from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from tether_core.geometry import FloatArray, norms, wrap_angles
 
+# Up to this many agents (or agent-obstacle pairs / 64) all pairs are cheaper than a tree.
+DENSE_MAX = 256
 # The tree is only a candidate filter; this slack keeps it from missing a pair
 # whose exact distance is R_s while its own arithmetic says a hair more.
 _TREE_SLACK = 1e-9
 
+Pairs = tuple[np.ndarray, np.ndarray]
+
 
 @dataclass(frozen=True)
 class SensorReading:
-    """One agent's reading at one tick. Arrays are float64; neighbours in agent order."""
+    """One agent's reading at one tick: plain floats, neighbours in agent order."""
 
     tick: int
     t: float
     neighbor_ids: tuple[str, ...]
-    neighbor_rel: FloatArray  # (n, 2): p_j - p_i
-    neighbor_heading: FloatArray  # (n,): wrap(theta_j - theta_i); zeros for single integrators
-    obstacle_rel: FloatArray  # (m, 2): p_k - p_i
-    boundary: FloatArray  # (2,): nearest boundary point - p_i
+    neighbor_rel: Sequence[Sequence[float]]  # (n, 2): p_j - p_i
+    neighbor_heading: Sequence[float]  # (n,): wrap(theta_j - theta_i); 0 for single integrators
+    obstacle_rel: Sequence[Sequence[float]]  # (m, 2): p_k - p_i
+    boundary: Sequence[float]  # (2,): nearest boundary point - p_i
     heading: float  # own compass heading theta_i
-    position: FloatArray | None = None  # (2,): own absolute position, informed agents only
+    position: Sequence[float] | None = None  # (2,): own absolute position, informed only
+
+
+@cache
+def upper_pairs(n: int) -> Pairs:
+    """All pairs i < j of n agents (cached per n)."""
+    i, j = np.triu_indices(n, 1)
+    return i.astype(np.intp), j.astype(np.intp)
+
+
+def close_pairs(positions: FloatArray, radius: float) -> Pairs:
+    """Pairs (i < j) with |p_j - p_i| <= radius, each found exactly."""
+    n = len(positions)
+    if n <= DENSE_MAX:
+        i, j = upper_pairs(n)
+    else:
+        from scipy.spatial import cKDTree
+
+        found = cKDTree(positions).query_pairs(radius * (1.0 + _TREE_SLACK), output_type="ndarray")
+        i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
+    keep = norms(positions[j] - positions[i]) <= radius
+    return i[keep], j[keep]
 
 
 @dataclass(frozen=True)
@@ -49,82 +78,87 @@ class SensorModel:
     sensing_radius: float
     obstacles: FloatArray  # (M, 2)
     informed: tuple[bool, ...]
-    _obstacle_tree: cKDTree | None = field(init=False, repr=False, compare=False)
+    _obstacle_tree: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        tree = cKDTree(self.obstacles) if len(self.obstacles) else None
+        tree = None
+        if len(self.obstacles) > DENSE_MAX // 4:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(self.obstacles)
         object.__setattr__(self, "_obstacle_tree", tree)
 
-    def neighbor_pairs(self, positions: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+    def neighbor_pairs(self, positions: FloatArray) -> Pairs:
         """Directed pairs (i, j), i != j, with |p_j - p_i| <= R_s, sorted by i then j."""
-        tree = cKDTree(positions)
-        pairs = tree.query_pairs(self.sensing_radius * (1.0 + _TREE_SLACK), output_type="ndarray")
-        if len(pairs) == 0:
-            empty = np.zeros(0, dtype=np.intp)
-            return empty, empty
-        i = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        j = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        keep = norms(positions[j] - positions[i]) <= self.sensing_radius
-        i, j = i[keep], j[keep]
-        order = np.lexsort((j, i))
-        return i[order], j[order]
+        i, j = close_pairs(positions, self.sensing_radius)
+        a = np.concatenate([i, j])
+        b = np.concatenate([j, i])
+        order = np.lexsort((b, a))
+        return a[order], b[order]
 
-    def read(
-        self,
-        tick: int,
-        t: float,
-        pose: FloatArray,
-        pairs: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> list[SensorReading]:
+    def read(self, tick: int, t: float, pose: FloatArray, pairs: Pairs | None = None,
+             ) -> list[SensorReading]:
         """Every agent's reading for the state ``pose`` (N, 3) at tick ``tick``.
 
         ``pairs`` may pass in :meth:`neighbor_pairs` of the same state, computed once.
         """
         positions = np.ascontiguousarray(pose[:, :2])
-        headings = pose[:, 2]
         n = len(positions)
         pi, pj = self.neighbor_pairs(positions) if pairs is None else pairs
-        starts = np.searchsorted(pi, np.arange(n + 1))
-        rel_all = positions[pj] - positions[pi]
-        head_all = wrap_angles(headings[pj] - headings[pi])
-        boundary = self._boundary_vectors(positions)
-        obstacle_lists = self._obstacles_near(positions)
+        starts = np.searchsorted(pi, np.arange(n + 1)).tolist()
+        rel = (positions[pj] - positions[pi]).tolist()
+        heading = wrap_angles(pose[pj, 2] - pose[pi, 2]).tolist()
+        ids = [self.agent_ids[j] for j in pj.tolist()]
+        boundary = self._boundary_vectors(positions).tolist()
+        obstacles = self._obstacles_near(positions)
+        own = pose[:, 2].tolist()
+        where = positions.tolist()
         readings = []
         for a in range(n):
             lo, hi = starts[a], starts[a + 1]
-            readings.append(
-                SensorReading(
-                    tick=tick,
-                    t=t,
-                    neighbor_ids=tuple(self.agent_ids[j] for j in pj[lo:hi]),
-                    neighbor_rel=rel_all[lo:hi].copy(),
-                    neighbor_heading=head_all[lo:hi].copy(),
-                    obstacle_rel=obstacle_lists[a],
-                    boundary=boundary[a],
-                    heading=float(headings[a]),
-                    position=positions[a].copy() if self.informed[a] else None,
-                )
-            )
+            readings.append(SensorReading(
+                tick=tick,
+                t=t,
+                neighbor_ids=tuple(ids[lo:hi]),
+                neighbor_rel=rel[lo:hi],
+                neighbor_heading=heading[lo:hi],
+                obstacle_rel=obstacles[a],
+                boundary=boundary[a],
+                heading=own[a],
+                position=where[a] if self.informed[a] else None,
+            ))
         return readings
 
     def _boundary_vectors(self, positions: FloatArray) -> FloatArray:
         """Nearest boundary point minus position; at the exact centre, +x by convention."""
         r = norms(positions)
-        out = np.empty_like(positions)
         centre = r == 0.0
-        scale = np.where(centre, 1.0, self.workspace_radius / np.where(centre, 1.0, r))
-        out[:] = positions * scale[:, None] - positions
+        scale = self.workspace_radius / np.where(centre, 1.0, r)
+        out = positions * scale[:, None] - positions
         out[centre] = (self.workspace_radius, 0.0)
         return out
 
-    def _obstacles_near(self, positions: FloatArray) -> list[FloatArray]:
-        tree = self._obstacle_tree
-        if tree is None:
-            return [np.zeros((0, 2)) for _ in range(len(positions))]
-        lists = tree.query_ball_point(positions, self.sensing_radius * (1.0 + _TREE_SLACK))
-        out = []
-        for a, ks in enumerate(lists):
-            ks = np.array(sorted(ks), dtype=np.intp)
-            rel = self.obstacles[ks] - positions[a] if len(ks) else np.zeros((0, 2))
-            out.append(rel[norms(rel) <= self.sensing_radius] if len(ks) else rel)
+    def _obstacles_near(self, positions: FloatArray) -> list[list[list[float]]]:
+        out: list[list[list[float]]] = [[] for _ in range(len(positions))]
+        if len(self.obstacles) == 0:
+            return out
+        if self._obstacle_tree is None:
+            rel = self.obstacles[None, :, :] - positions[:, None, :]
+            d = np.sqrt(rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1])
+            agent, k = np.nonzero(d <= self.sensing_radius)
+        else:
+            lists = self._obstacle_tree.query_ball_point(
+                positions, self.sensing_radius * (1.0 + _TREE_SLACK))
+            agent = np.repeat(np.arange(len(positions)), [len(x) for x in lists])
+            k = np.array(sorted_concat(lists), dtype=np.intp)
+            keep = norms(self.obstacles[k] - positions[agent]) <= self.sensing_radius
+            agent, k = agent[keep], k[keep]
+        rel_kept = (self.obstacles[k] - positions[agent]).tolist()
+        for a, r in zip(agent.tolist(), rel_kept, strict=True):
+            out[a].append(r)
         return out
+
+
+def sorted_concat(lists: Sequence[Sequence[int]]) -> list[int]:
+    """Each list sorted (obstacle order), then all concatenated."""
+    return [k for ks in lists for k in sorted(ks)]

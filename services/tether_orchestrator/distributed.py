@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack
-from tether_bus.config import ZenohOptions, zenoh_config
+from tether_bus.config import ZenohOptions, open_session
 from tether_core.errors import SimulationError
 from tether_orchestrator.starters import Child, Children, free_port, tether_command
 from tether_schemas.wire import StateMsg
@@ -91,7 +91,6 @@ def run_distributed(
 
     ``on_started`` sees the started processes (tests use it to kill one).
     """
-    import zenoh
 
     run.write_scenario(scenario)
     run.close()  # from here on the world appends to events.jsonl
@@ -106,45 +105,104 @@ def run_distributed(
     children = Children(run.path / "logs")
     watch = Watch(run_id)
     started = time.perf_counter()
-    with zenoh.open(zenoh_config(child_opts)) as session:
-        control = session.declare_publisher(keys.control(run_id))
-        with (
-            session.liveliness().declare_subscriber(keys.alive_all(run_id), watch.on_token,
-                                                    history=True),
-            session.declare_subscriber(keys.state(run_id), watch.on_state),
-        ):
-            try:
-                world = children.spawn("world", tether_command(
-                    "world", "--run", run_id, "--scenario", scenario_file,
-                    "--out", str(run.path), *world_opts.argv()))
-                groups = agent_groups(scenario.agent_ids, agents_per_process)
-                for ids in groups:
-                    name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
-                    cmd = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
-                    children.spawn(name, tether_command(
-                        *cmd, "--run", run_id, "--scenario", scenario_file, *child_opts.argv()))
-                if on_started is not None:
-                    on_started(children)
-                expected = {"world/world"} | {f"agent/{a}" for a in scenario.agent_ids}
-                _await_tokens(watch, expected, children, startup_timeout)
-                startup = time.perf_counter() - started
-                control.put(pack({"kind": "start", "reason": ""}))
-                reason = _follow(watch, world, children, scenario.time.ticks, progress)
-                if reason:
-                    control.put(pack({"kind": "stop", "reason": reason}))
-                if children.wait(world, timeout=max(10.0, scenario.lockstep.deadline * 2)) is None:
-                    raise SimulationError("The world service did not finish the run in time.")
-            except KeyboardInterrupt:
-                control.put(pack({"kind": "stop", "reason": "interrupted (Ctrl-C)"}))
-                children.wait(world, timeout=10.0)
-                raise
-            finally:
-                children.stop_all()
+    try:
+        # Every child first: forking is only safe before our own zenoh session exists.
+        fork = children.can_fork()
+        for spec in service_specs(scenario, run_id, Path(scenario_file), run.path,
+                                  world_opts, child_opts, agents_per_process):
+            if fork:
+                children.fork(spec.name, spec.target)
+            else:
+                children.spawn(spec.name, spec.argv)
+        world = children.children[0]
+        if on_started is not None:
+            on_started(children)
+        with open_session(child_opts) as session:
+            startup = _drive(session, scenario, run_id, watch, world, children,
+                             startup_timeout, progress, started)
+    finally:
+        children.stop_all()
     outcome = _read_outcome(run.path, world, watch.tick)
     outcome.metrics["startup_s"] = startup
     (run.path / "metrics.json").write_text(json.dumps(outcome.metrics, indent=2, sort_keys=True)
                                            + "\n", encoding="utf-8")
     return outcome
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """One service process: its log name, its command line, and the same as a function."""
+
+    name: str
+    argv: list[str]
+    target: Callable[[], int]
+
+
+def service_specs(
+    scenario: Scenario, run_id: str, scenario_file: Path, out: Path,
+    world_opts: ZenohOptions, child_opts: ZenohOptions, per_process: int,
+) -> list[ServiceSpec]:
+    """The world first, then the agent processes (one agent each, or hosts)."""
+    specs = [ServiceSpec(
+        "world",
+        tether_command("world", "--run", run_id, "--scenario", str(scenario_file),
+                       "--out", str(out), *world_opts.argv()),
+        lambda: _world_target(scenario, run_id, out, world_opts),
+    )]
+    for ids in agent_groups(scenario.agent_ids, per_process):
+        name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
+        which = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
+        specs.append(ServiceSpec(
+            name,
+            tether_command(*which, "--run", run_id, "--scenario", str(scenario_file),
+                           *child_opts.argv()),
+            lambda ids=ids: _host_target(scenario, run_id, ids, child_opts),  # type: ignore[misc]
+        ))
+    return specs
+
+
+def _world_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions) -> int:
+    from tether_bus.process import service_setup
+    from tether_world.service import serve
+
+    service_setup()
+    return 0 if serve(scenario, run_id, out, opts).status == "completed" else 1
+
+
+def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOptions) -> int:
+    from tether_agent.host import run_host
+    from tether_bus.process import service_setup
+
+    service_setup()
+    run_host(scenario, run_id, ids, opts)
+    return 0
+
+
+def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: Child,
+           children: Children, startup_timeout: float, progress: Progress | None,
+           started: float) -> float:
+    """Wait for every token, start the clock, follow the run; the start-up time in s."""
+    control = session.declare_publisher(keys.control(run_id))
+    with (
+        session.liveliness().declare_subscriber(keys.alive_all(run_id), watch.on_token,
+                                                history=True),
+        session.declare_subscriber(keys.state(run_id), watch.on_state),
+    ):
+        try:
+            expected = {"world/world"} | {f"agent/{a}" for a in scenario.agent_ids}
+            _await_tokens(watch, expected, children, startup_timeout)
+            startup = time.perf_counter() - started
+            control.put(pack({"kind": "start", "reason": ""}))
+            reason = _follow(watch, world, children, scenario.time.ticks, progress)
+            if reason:
+                control.put(pack({"kind": "stop", "reason": reason}))
+            if children.wait(world, timeout=max(10.0, scenario.lockstep.deadline * 2)) is None:
+                raise SimulationError("The world service did not finish the run in time.")
+        except KeyboardInterrupt:
+            control.put(pack({"kind": "stop", "reason": "interrupted (Ctrl-C)"}))
+            children.wait(world, timeout=10.0)
+            raise
+    return startup
 
 
 def _await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float) -> None:

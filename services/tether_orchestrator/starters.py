@@ -3,6 +3,13 @@
 Children run in their own session (Ctrl-C reaches only the orchestrator, which
 then stops the run in order), die with the orchestrator (PR_SET_PDEATHSIG, see
 tether_bus.process), and write their output to ``DIR/logs/NAME.log``.
+
+Two ways to start one: :meth:`Children.spawn` executes a command (a fresh
+interpreter: ~0.5 s of imports each), :meth:`Children.fork` forks this process
+and calls a function in the child (~5 ms). Forking is safe only while this
+process has no other thread and no open zenoh session (zenoh is not
+fork-safe), so the orchestrator forks every child before it opens its own
+session, and falls back to spawning if a thread exists.
 """
 
 from __future__ import annotations
@@ -12,10 +19,15 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
+from tether_bus.config import session_opened
 from tether_bus.process import PARENT_ENV
 
 
@@ -31,10 +43,55 @@ def tether_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "tether_cli.main", *args]
 
 
+class Process(Protocol):
+    """What :class:`Child` needs of a process: subprocess.Popen's names."""
+
+    pid: int
+
+    def poll(self) -> int | None: ...
+
+    def wait(self, timeout: float | None = None) -> int: ...
+
+    def send_signal(self, sig: int) -> None: ...
+
+    def kill(self) -> None: ...
+
+
+class ForkedProcess:
+    """A forked child, with the part of Popen's interface that Children uses."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if end is not None and time.monotonic() >= end:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
+            time.sleep(0.01)  # waitpid has no timeout; this polls a child's exit
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
 @dataclass
 class Child:
     name: str
-    process: subprocess.Popen[bytes]
+    process: Process
     log: Path
 
     def exited(self) -> int | None:
@@ -69,6 +126,22 @@ class Children:
         self.children.append(child)
         return child
 
+    def can_fork(self) -> bool:
+        """Forking copies only the calling thread: safe with no other thread, no zenoh yet."""
+        return hasattr(os, "fork") and threading.active_count() == 1 and not session_opened()
+
+    def fork(self, name: str, target: Callable[[], int]) -> Child:
+        """Run ``target()`` in a forked child; its return value is the exit code."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = self.log_dir / f"{name}.log"
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns
+            _child_main(log, parent, target)
+        child = Child(name, ForkedProcess(pid), log)
+        self.children.append(child)
+        return child
+
     def dead(self) -> list[Child]:
         """Children that have exited, with whatever code."""
         return [c for c in self.children if c.exited() is not None]
@@ -91,3 +164,27 @@ class Children:
             except subprocess.TimeoutExpired:
                 c.process.kill()
                 c.process.wait()
+
+
+def _child_main(log: Path, parent: int, target: Callable[[], int]) -> None:
+    code = 1
+    try:
+        os.setsid()
+        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+        # Fresh stream objects: the parent's may hold locks taken by threads that are gone.
+        sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
+        sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+        os.environ[PARENT_ENV] = str(parent)
+        code = target()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)

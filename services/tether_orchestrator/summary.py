@@ -17,7 +17,11 @@ from tether_orchestrator.inprocess import Progress as ProgressFn
 
 @contextmanager
 def progress_bar(label: str, enabled: bool) -> Iterator[ProgressFn | None]:
-    """A tick progress bar on stderr when it is a terminal; nothing otherwise."""
+    """A tick progress bar on stderr when it is a terminal; nothing otherwise.
+
+    The bar (and rich's refresh thread) starts at the first update, so that the
+    orchestrator can still fork its children before it (forking needs one thread).
+    """
     if not enabled or not sys.stderr.isatty():
         yield None
         return
@@ -27,13 +31,22 @@ def progress_bar(label: str, enabled: bool) -> Iterator[ProgressFn | None]:
         TextColumn("tick {task.completed:.0f}/{task.total:.0f}"),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
-        task = bar.add_task(label, total=None)
+    bar = Progress(*columns, console=Console(stderr=True), transient=True)
+    task = bar.add_task(label, total=None)
+    running = False
 
-        def update(tick: int, total: int) -> None:
-            bar.update(task, completed=tick, total=total)
+    def update(tick: int, total: int) -> None:
+        nonlocal running
+        if not running:
+            bar.start()
+            running = True
+        bar.update(task, completed=tick, total=total)
 
+    try:
         yield update
+    finally:
+        if running:
+            bar.stop()
 
 
 def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:

@@ -20,7 +20,7 @@ import numpy as np
 
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack, sensor_message
-from tether_bus.config import ZenohOptions, fast_publisher, zenoh_config
+from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_core.controllers import Command
 from tether_schemas.wire import ControlMsg, EventMsg
 from tether_world.inbox import CommandInbox
@@ -120,12 +120,16 @@ class World:
         """Until the orchestrator says start (True), or stop, or the timeout (False)."""
         return self._start.wait(timeout) and self.inbox.stop_reason is None
 
-    def step(self, deadline: float, policy: str) -> str | None:
-        """One tick; returns a reason to stop, or None."""
+    def publish_readings(self) -> None:
+        """Open the inbox for the current tick and send every agent its reading."""
         sim = self.sim
         self.inbox.open(sim.tick)
         for reading, pub in zip(sim.readings(), self.sensor_pubs, strict=True):
             pub.put(pack(sensor_message(reading)))
+
+    def step(self, deadline: float, policy: str) -> str | None:
+        """One tick (its readings are out already); returns a reason to stop, or None."""
+        sim = self.sim
         got = self.inbox.wait(deadline)
         if self.inbox.stop_reason:
             return self.inbox.stop_reason
@@ -135,7 +139,10 @@ class World:
                        "reason": reason, "count": count})
         if control is None:
             return "an agent missed its deadline and the policy is abort"
-        for event in sim.step(control, phi):
+        sim.advance(control, phi)
+        if not sim.done:
+            self.publish_readings()  # the agents work on k+1 while we measure it
+        for event in sim.measure():
             self.emit(event)
         self.state_pub.put(pack(state_message(sim)))
         return None
@@ -172,7 +179,7 @@ def serve(
 
     lock = scenario.lockstep
     run = RunDirectory.open(out)
-    with zenoh.open(zenoh_config(zenoh_options)) as session:
+    with open_session(zenoh_options) as session:
         world = World(session, scenario, run_id, run)
         remote = zenoh.Locality.REMOTE
         with (
@@ -197,6 +204,7 @@ def serve(
                     world.emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "distributed",
                                 "run_id": run_id})
                     world.state_pub.put(pack(state_message(world.sim)))
+                    world.publish_readings()
                     status, reason = _loop(world, scenario, lock.deadline, lock.on_miss)
             except SystemExit:
                 status, reason = "terminated", "the world service received SIGTERM"

@@ -99,6 +99,15 @@ class Simulation:
 
     def step(self, control: FloatArray, phi: FloatArray | None = None) -> list[Event]:
         """Apply tick k's commands (N, 2) in agent order; return the events of state k+1."""
+        self.advance(control, phi)
+        return self.measure()
+
+    def advance(self, control: FloatArray, phi: FloatArray | None = None) -> None:
+        """Integrate to state k+1; :meth:`readings` is ready, :meth:`measure` is still due.
+
+        The world service publishes the readings of k+1 before measuring it, so
+        that the agents compute while the world measures.
+        """
         if self.done:
             raise SimulationError(f"The run already has all its {self.ticks} ticks.")
         control = np.asarray(control, dtype=np.float64)
@@ -113,6 +122,9 @@ class Simulation:
         self.poses.append(self.pose)
         self.tick += 1
         self._pairs = self.sensor.neighbor_pairs(self.pose[:, :2])
+
+    def measure(self) -> list[Event]:
+        """Metrics and edge events of the current state (once per state)."""
         return self._measure()
 
     def _watched_edges(self) -> np.ndarray:
