@@ -19,8 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -150,21 +153,46 @@ def inprocess(scenario_path: Path) -> float:
     return float(outcome.metrics["ticks_per_s"])
 
 
+def measure(kind: str, scenario: Path) -> None:
+    """One measurement, printed as JSON (run in a fresh process by :func:`main`)."""
+    if kind == "bare":
+        result = {"rate": bare(scenario, load_scenario(scenario).time.ticks)}
+    elif kind == "distributed":
+        rate, startup = distributed(scenario)
+        result = {"rate": rate, "startup": startup}
+    else:
+        result = {"rate": inprocess(scenario)}
+    print(json.dumps(result))
+
+
+def _fresh(kind: str, scenario: Path) -> dict[str, float]:
+    """Each measurement in its own process: a process that has opened a zenoh session
+    can no longer fork services (zenoh is not fork-safe), and nothing carries over."""
+    out = subprocess.run([sys.executable, __file__, str(scenario), "--measure", kind],
+                         capture_output=True, text=True, check=True, timeout=900)
+    return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", type=Path,
                         default=ROOT / "scenarios" / "uf_formation.yaml")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--measure", choices=["bare", "distributed", "inprocess"],
+                        help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.measure:
+        measure(args.measure, args.scenario)
+        return
     ticks = load_scenario(args.scenario).time.ticks
     rows: dict[str, list[float]] = {"bare": [], "distributed": [], "inprocess": [], "startup": []}
     for k in range(args.repeat):
-        rows["bare"].append(bare(args.scenario, ticks))
-        rate, startup = distributed(args.scenario)
-        rows["distributed"].append(rate)
-        rows["startup"].append(startup)
-        rows["inprocess"].append(inprocess(args.scenario))
+        for kind in ("bare", "distributed", "inprocess"):
+            got = _fresh(kind, args.scenario)
+            rows[kind].append(got["rate"])
+            if "startup" in got:
+                rows["startup"].append(got["startup"])
         print(f"run {k + 1}: " + ", ".join(f"{key} {v[-1]:.3g}" for key, v in rows.items()),
               flush=True)
     med = {k: statistics.median(v) for k, v in rows.items()}
@@ -174,7 +202,7 @@ def main() -> None:
         "ticks": ticks, "repeat": args.repeat, "median": med, "runs": rows,
         "distributed_over_bare": med["distributed"] / med["bare"],
         "inprocess_over_bare": med["inprocess"] / med["bare"],
-        "machine": f"{platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores, "
+        "machine": f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, "
                    f"Python {platform.python_version()}, numpy {np.__version__}",
     }
     print()

@@ -13,10 +13,14 @@ import ctypes
 import os
 import signal
 import sys
+import threading
+import time
 from types import FrameType
 
 PARENT_ENV = "TETHER_PARENT_PID"
 _PR_SET_PDEATHSIG = 1
+_PARENT_POLL_S = 0.5
+_GRACE_S = 10.0
 
 
 def die_with_parent() -> None:
@@ -31,6 +35,18 @@ def die_with_parent() -> None:
         return
     if os.getppid() != int(parent):  # the parent died before prctl took effect
         sys.exit(143)
+    threading.Thread(target=_watch_parent, args=(int(parent),), daemon=True,
+                     name="tether-parent-watch").start()
+
+
+def _watch_parent(parent: int) -> None:
+    """Backstop for PDEATHSIG: SIGTERM is handled only when the main thread runs Python,
+    so a process stuck in native code would outlive its parent. Give the graceful
+    path a few seconds, then end the process regardless."""
+    while os.getppid() == parent:
+        time.sleep(_PARENT_POLL_S)
+    time.sleep(_GRACE_S)
+    os._exit(143)
 
 
 def _raise_exit(signum: int, _frame: FrameType | None) -> None:

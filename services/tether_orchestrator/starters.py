@@ -132,6 +132,11 @@ class Children:
 
     def fork(self, name: str, target: Callable[[], int]) -> Child:
         """Run ``target()`` in a forked child; its return value is the exit code."""
+        if not self.can_fork():
+            raise RuntimeError(
+                "Cannot fork a service safely: this process has another thread or has opened "
+                "a zenoh session; use spawn()."
+            )
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = self.log_dir / f"{name}.log"
         parent = os.getpid()
