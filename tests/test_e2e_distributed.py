@@ -149,3 +149,70 @@ def test_two_runs_at_once_do_not_disturb_each_other(tmp_path: Path) -> None:
         assert p.wait(timeout=120) == 0
     for k, doc in enumerate(docs):
         assert_same_trajectory(tmp_path / f"run{k}", copy.deepcopy(doc))
+
+
+def test_ctrl_c_stops_the_run_cleanly(tmp_path: Path) -> None:
+    doc = small(duration=60.0)
+    doc["time"]["realtime"] = 5.0
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
+                             str(out), "-q"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    events = out / "events.jsonl"
+    wait_until(lambda: events.exists() and "run_start" in events.read_text(), 60.0,
+               "the run to start")
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Interrupted" in stderr and "Traceback" not in stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "stopped" and "Ctrl-C" in metrics["stop_reason"]
+    traj = np.load(out / "trajectory.npz")
+    assert traj["pose"].shape[0] == metrics["ticks"] + 1
+
+
+def test_malformed_bus_traffic_is_dropped_and_changes_nothing(tmp_path: Path) -> None:
+    """A rogue peer floods command keys with garbage; the world drops it and goes on."""
+    import zenoh
+
+    from tether_bus import keys
+    from tether_bus.codec import pack
+    from tether_bus.config import open_session
+    from tether_orchestrator.starters import free_port
+
+    doc = small(duration=4.0)
+    doc["time"]["realtime"] = 4.0  # ~1 s of wall time for the flood to land in
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    seen: dict[str, int] = {}
+
+    def on_state(sample: zenoh.Sample) -> None:
+        run = str(sample.key_expr).split("/")[1]
+        seen[run] = seen.get(run, 0) + 1
+
+    with open_session(ZenohOptions(listen=(endpoint,))) as rogue, \
+            rogue.declare_subscriber("tether/*/world/state", on_state):
+        proc = subprocess.Popen([sys.executable, "-m", "tether_cli.main", "run", str(path),
+                                 "--out", str(tmp_path / "run"), "-q", "-e", endpoint], cwd=ROOT)
+        wait_until(lambda: bool(seen), 60.0, "the world's first state")
+        run = next(iter(seen))
+        bad = [
+            b"\x00\xffnot msgpack",
+            pack({"kind": "command", "tick": 0, "control": [float("nan"), 0.0], "phi": 0.0}),
+            pack({"kind": "command", "tick": 0, "control": [1.0, 2.0, 3.0], "phi": 0.0}),
+            pack({"kind": "command", "tick": 10**6, "control": [1.0, 2.0], "phi": 0.0}),
+            pack({"kind": "state", "tick": 1}),
+        ]
+        for _ in range(200):
+            for payload in bad:
+                rogue.put(keys.command(run, "r1"), payload)
+            rogue.put(keys.command(run, "intruder"), bad[3])
+        assert proc.wait(timeout=120) == 0
+    assert_same_trajectory(tmp_path / "run", doc)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["commands_dropped"] >= 1200
+    drops = [json.loads(x) for x in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    reasons = {e["reason"] for e in drops if e["kind"] == "command_dropped"}
+    assert {"malformed", "future_tick", "unknown_agent"} <= reasons

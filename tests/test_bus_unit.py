@@ -1,0 +1,98 @@
+"""Keys, codec and the world's command inbox, without a bus."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tether_bus import keys
+from tether_bus.codec import (
+    WireError,
+    command_message,
+    decode,
+    pack,
+    reading_from,
+    sensor_message,
+)
+from tether_core.controllers import Command
+from tether_core.sensing import SensorReading
+from tether_schemas.wire import CommandMsg, SensorMsg
+from tether_world.inbox import CommandInbox
+
+RUN = "demo-0001"
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+def test_keys_follow_the_design() -> None:
+    assert keys.sensor(RUN, "a1") == "tether/demo-0001/agents/a1/sensor"
+    assert keys.command(RUN, "a1") == "tether/demo-0001/agents/a1/command"
+    assert keys.state(RUN) == "tether/demo-0001/world/state"
+    assert keys.events(RUN) == "tether/demo-0001/world/events"
+    assert keys.alive(RUN, "agent", "a1") == "tether/demo-0001/alive/agent/a1"
+    assert keys.agent_of(RUN, keys.command(RUN, "a1"), "command") == "a1"
+    assert keys.agent_of(RUN, "tether/other/agents/a1/command", "command") is None
+    assert keys.agent_of(RUN, "tether/demo-0001/agents/a/b/command", "command") is None
+    assert keys.parse_alive(RUN, keys.alive(RUN, "world", "world")) == ("world", "world")
+    with pytest.raises(ValueError, match="unknown role"):
+        keys.alive(RUN, "nobody", "x")
+
+
+@given(st.lists(st.tuples(finite, finite), max_size=8), finite, finite, st.integers(0, 10**6))
+def test_sensor_round_trip_is_exact(rel: list[tuple[float, float]], heading: float, t: float,
+                                    tick: int) -> None:
+    reading = SensorReading(
+        tick=tick, t=t, neighbor_ids=tuple(f"a{k}" for k in range(len(rel))),
+        neighbor_rel=[list(r) for r in rel], neighbor_heading=[heading] * len(rel),
+        obstacle_rel=[[1e-300, -0.1]], boundary=[math.pi, 1 / 3], heading=heading,
+        position=[0.1, 0.2],
+    )
+    back = reading_from(decode(pack(sensor_message(reading)), SensorMsg))
+    assert [list(r) for r in back.neighbor_rel] == [list(r) for r in rel]
+    assert list(back.boundary) == [math.pi, 1 / 3] and back.t == t and back.heading == heading
+
+
+@pytest.mark.parametrize("payload", [b"", b"\xc1\xc1", b"\x93\x01\x02", pack({"kind": "x"}),
+                                     pack({"kind": "command", "tick": 1, "control": [1.0],
+                                           "phi": 0.0})])
+def test_garbage_is_a_wire_error(payload: bytes) -> None:
+    with pytest.raises(WireError):
+        decode(payload, CommandMsg)
+
+
+def test_nan_commands_are_rejected() -> None:
+    raw = pack({"kind": "command", "tick": 0, "control": [float("nan"), 0.0], "phi": 0.0})
+    with pytest.raises(WireError, match="finite"):
+        decode(raw, CommandMsg)
+
+
+def command(tick: int, u: float = 0.5) -> bytes:
+    return pack(command_message(Command(tick, (u, -u), 0.25)))
+
+
+def test_inbox_accepts_each_agents_first_command_for_the_tick() -> None:
+    inbox = CommandInbox(RUN, ("a0", "a1"))
+    inbox.open(3)
+    inbox.offer(keys.command(RUN, "a0"), command(3))
+    inbox.offer(keys.command(RUN, "a0"), command(3, 9.0))  # duplicate
+    inbox.offer(keys.command(RUN, "a1"), command(2))  # stale
+    inbox.offer(keys.command(RUN, "a1"), command(4))  # future
+    inbox.offer(keys.command(RUN, "zz"), command(3))  # not an agent of the run
+    inbox.offer(keys.command(RUN, "a1"), b"\xff\x00garbage")
+    got = inbox.wait(0.0)
+    assert list(got) == [0] and got[0].control == (0.5, -0.5)
+    inbox.offer(keys.command(RUN, "a1"), command(3))
+    assert sorted(inbox.wait(1.0)) == [0, 1]
+    drops = {(reason, count) for _, reason, count in inbox.take_drops()}
+    assert drops == {("duplicate", 1), ("stale_tick", 1), ("future_tick", 1),
+                     ("unknown_agent", 1), ("malformed", 1)}
+    assert inbox.dropped_total == 5 and inbox.take_drops() == []
+
+
+def test_inbox_wait_returns_on_stop() -> None:
+    inbox = CommandInbox(RUN, ("a0",))
+    inbox.open(0)
+    inbox.request_stop("because")
+    assert inbox.wait(30.0) == {} and inbox.stop_reason == "because"
