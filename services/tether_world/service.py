@@ -235,7 +235,10 @@ def _finish(world: World, status: str, reason: str, wall: float) -> RunOutcome:
     metrics = finish_metrics(sim, wall, status, mode="distributed")
     metrics.update(missed_deadlines=world.missed, commands_dropped=world.inbox.dropped_total,
                    run_id=world.run_id, stop_reason=reason)
-    stop = {"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status, "reason": reason}
+    # The metrics ride along, so that an orchestrator on another machine (--attach) can
+    # report the run without reading the world's run directory.
+    stop = {"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status, "reason": reason,
+            "metrics": metrics}
     world.run.write_arrays(sim.trajectory(), sim.series.arrays() | {"t": sim.trajectory()["t"]})
     world.run.write_metrics(metrics)
     world.emit(stop)
