@@ -3,12 +3,7 @@
 # Usage: bash tests/run.sh [PYTEST ARGS...]     (from anywhere; CI runs it via .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PYTHON=${PYTHON:-python3}
-if [ ! -x .venv/bin/python ]; then
-  "$PYTHON" -m venv .venv
-fi
-.venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[dev]'
+bash deploy/install.sh dev
 echo "== ruff"
 .venv/bin/ruff check .
 echo "== mypy"
