@@ -17,6 +17,9 @@ times faster than numpy's per-call overhead.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 # (value, d value / dx, d value / dy) of one constraint factor, w.r.t. the agent's position
 Factor = tuple[float, float, float]
 
@@ -48,6 +51,23 @@ def distance_factor(value: float, slope: float, rx: float, ry: float, d: float) 
         return value, 0.0, 0.0
     k = -slope / d
     return value, k * rx, k * ry
+
+
+def add_connectivity(rx: float, ry: float, radius: float, delta2: float,
+                     into: list[Factor]) -> None:
+    """Append b_ij for a neighbour at p_j - p_i = (rx, ry) if it is in the escape region."""
+    d = math.sqrt(rx * rx + ry * ry)
+    b, slope = connectivity(d, radius, delta2)
+    if b < 1.0:  # b = 1 with zero slope otherwise: leaves the product unchanged
+        into.append(distance_factor(b, slope, rx, ry, d))
+
+
+def add_collisions(rel: Sequence[Sequence[float]], delta1: float, into: list[Factor]) -> None:
+    """Append B_ik for every point in ``rel`` (p_k - p_i) that is inside the buffer."""
+    for rx, ry in rel:
+        d = math.sqrt(rx * rx + ry * ry)
+        if d < delta1:
+            into.append(distance_factor(*collision(d, delta1), rx, ry, d))
 
 
 def product_with_gradient(factors: list[Factor]) -> tuple[float, float, float]:

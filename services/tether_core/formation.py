@@ -8,17 +8,10 @@ the control is u_i = -K grad phi_i. Everything comes from one agent's reading.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from tether_core.barriers import (
-    Factor,
-    collision,
-    connectivity,
-    distance_factor,
-    product_with_gradient,
-)
+from tether_core.barriers import Factor, add_collisions, add_connectivity, product_with_gradient
 from tether_core.navigation import phi_and_gradient
 from tether_core.sensing import SensorReading
 
@@ -39,19 +32,9 @@ class FormationParams:
         object.__setattr__(self, "_order", tuple(sorted(self.offsets)))
 
 
-def collision_factors(
-    rel: Sequence[Sequence[float]], delta1: float, into: list[Factor]
-) -> None:
-    """Append B_ik for every point in ``rel`` (p_k - p_i) that is inside the buffer."""
-    for rx, ry in rel:
-        d = math.sqrt(rx * rx + ry * ry)
-        if d < delta1:  # B = 1 with zero slope otherwise: leaves the product unchanged
-            into.append(distance_factor(*collision(d, delta1), rx, ry, d))
-
-
 def boundary_factor(boundary: Sequence[float], delta1: float, into: list[Factor]) -> None:
     """B_i0 from the boundary vector w (nearest boundary point - q_i): d_i0 = |w|."""
-    collision_factors([boundary], delta1, into)
+    add_collisions([boundary], delta1, into)
 
 
 def formation_phi(reading: SensorReading, p: FormationParams) -> tuple[float, float, float]:
@@ -74,12 +57,9 @@ def formation_phi(reading: SensorReading, p: FormationParams) -> tuple[float, fl
         gamma += ex * ex + ey * ey
         sx += ex
         sy += ey
-        d = math.sqrt(rx * rx + ry * ry)
-        b, slope = connectivity(d, p.sensing_radius, p.connectivity_buffer)
-        if b < 1.0:
-            factors.append(distance_factor(b, slope, rx, ry, d))
-    collision_factors(rel, p.collision_buffer, factors)
-    collision_factors(reading.obstacle_rel, p.collision_buffer, factors)
+        add_connectivity(rx, ry, p.sensing_radius, p.connectivity_buffer, factors)
+    add_collisions(rel, p.collision_buffer, factors)
+    add_collisions(reading.obstacle_rel, p.collision_buffer, factors)
     beta, bx, by = product_with_gradient(factors)
     return phi_and_gradient(gamma, (2.0 * sx, 2.0 * sy), beta, (bx, by), p.alpha)
 

@@ -20,12 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from tether_core.barriers import (
-    Factor,
-    connectivity,
-    distance_factor,
-    product_with_gradient,
-)
+from tether_core.barriers import Factor, add_connectivity, product_with_gradient
 from tether_core.formation import boundary_factor
 from tether_core.geometry import wrap_angle
 from tether_core.navigation import phi_and_gradient
@@ -75,10 +70,7 @@ def consensus_phi(reading: SensorReading, p: RendezvousParams) -> tuple[float, f
         gamma += rx * rx + ry * ry
         sx += rx
         sy += ry
-        d = math.sqrt(rx * rx + ry * ry)
-        b, slope = connectivity(d, p.sensing_radius, p.connectivity_buffer)
-        if b < 1.0:
-            factors.append(distance_factor(b, slope, rx, ry, d))
+        add_connectivity(rx, ry, p.sensing_radius, p.connectivity_buffer, factors)
     if not reading.neighbor_rel:
         return 0.0, 0.0, 0.0
     beta, bx, by = product_with_gradient(factors)
