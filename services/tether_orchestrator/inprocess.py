@@ -42,6 +42,7 @@ def run_inprocess(
 
     if run is not None:
         run.write_scenario(scenario)
+        run.log_state(sim)
     emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "inprocess"})
     status = "completed"
     started = time.perf_counter()
@@ -53,6 +54,8 @@ def run_inprocess(
             phi = np.array([c.phi for c in commands], dtype=np.float64)
             for event in sim.step(control, phi):
                 emit(event)
+            if run is not None:
+                run.log_state(sim)
             if progress is not None:
                 progress(sim.tick, sim.ticks)
             _pace(started, sim.tick, sim.dt, scenario.time.realtime)

@@ -172,6 +172,9 @@ class Children:
 
 
 def _child_main(log: Path, parent: int, target: Callable[[], int]) -> None:
+    """The forked child's whole life. Nothing may escape it: an exception leaving this
+    function would return into the parent's code (the orchestrator, or a test runner)
+    running in the child."""
     code = 1
     try:
         os.setsid()
@@ -188,8 +191,11 @@ def _child_main(log: Path, parent: int, target: Callable[[], int]) -> None:
         code = exc.code if isinstance(exc.code, int) else 1
     except BaseException:
         traceback.print_exc()
-        code = 1
     finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
+        try:
+            for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+                signal.signal(sig, signal.SIG_IGN)  # a late SIGTERM must not raise now
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)

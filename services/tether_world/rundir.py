@@ -1,8 +1,10 @@
 """The run directory of DESIGN.md: scenario.json, trajectory.npz, metrics.json,
 metrics.npz (the per-tick series), events.jsonl (and recording.rrd, from the recorder).
 
-Events are appended and flushed as they happen, so a crash leaves every event
-up to it on disk; the arrays are written when the run ends, however it ends.
+Events are appended and flushed as they happen, and every state goes to an
+append-only tick log (tether_world.ticklog) as it is computed, so a crash
+leaves every tick and event up to it on disk. The arrays are written when the
+run ends, however it ends; then the tick log is removed.
 """
 
 from __future__ import annotations
@@ -16,11 +18,15 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from tether_core.errors import ScenarioError
+from tether_core.metrics import SERIES
+from tether_world.ticklog import LOG_NAME, TickLog
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
+    from tether_world.simulation import Simulation
 
-RUN_FILES = ("scenario.json", "trajectory.npz", "metrics.json", "metrics.npz", "events.jsonl")
+RUN_FILES = ("scenario.json", "trajectory.npz", "metrics.json", "metrics.npz", "events.jsonl",
+             LOG_NAME)
 
 
 def _jsonable(value: Any) -> Any:
@@ -40,6 +46,7 @@ class RunDirectory:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._events: IO[str] | None = None
+        self._log: TickLog | None = None
 
     @classmethod
     def create(cls, path: Path, *, force: bool = False) -> RunDirectory:
@@ -75,6 +82,14 @@ class RunDirectory:
         self._events.write(json.dumps(_jsonable(event), sort_keys=True) + "\n")
         self._events.flush()
 
+    def log_state(self, sim: Simulation) -> None:
+        """Append the simulation's current state to the tick log (opened at the first call)."""
+        if self._log is None:
+            self._log = TickLog(self.path / LOG_NAME, sim.agent_ids, SERIES)
+        rows = sim.series.rows
+        self._log.append(sim.tick, sim.t, sim.pose, sim.controls[-1] if sim.controls else None,
+                         sim.phis[-1] if sim.phis else None, {k: rows[k][-1] for k in SERIES})
+
     def write_arrays(
         self, trajectory: dict[str, np.ndarray], series: dict[str, np.ndarray]
     ) -> None:
@@ -84,6 +99,9 @@ class RunDirectory:
             with tmp.open("wb") as f:
                 np.savez(f, **arrays)  # type: ignore[arg-type]
             os.replace(tmp, self.path / name)
+        if self._log is not None:  # the arrays are safe: the log has done its job
+            self._log.close(remove=True)
+            self._log = None
 
     def write_metrics(self, metrics: dict[str, Any]) -> None:
         text = json.dumps(_jsonable(metrics), indent=2, sort_keys=True)

@@ -144,6 +144,7 @@ class World:
             self.publish_readings()  # the agents work on k+1 while we measure it
         for event in sim.measure():
             self.emit(event)
+        self.run.log_state(sim)
         self.state_pub.put(pack(state_message(sim)))
         return None
 
@@ -204,6 +205,7 @@ def serve(
                     world.emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "distributed",
                                 "run_id": run_id})
                     world.state_pub.put(pack(state_message(world.sim)))
+                    world.run.log_state(world.sim)
                     world.publish_readings()
                     status, reason = _loop(world, scenario, lock.deadline, lock.on_miss)
             except SystemExit:
