@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 
 from tether_core.errors import Problem
 
+from .faults import KillAgent, StallAgent
 from .scenario import MAX_TICK_AGENTS, FormationTask, RendezvousTask, Scenario
 
 Add = Callable[[Problem], None]
@@ -62,6 +63,7 @@ def check_scenario(s: Scenario) -> list[Problem]:
         _check_rendezvous(s, s.task, index, add)
     _check_starts(s, index, add)
     _check_placement(s, add)
+    _check_faults(s, index, add)
     if s.time.ticks * len(s.agents) > MAX_TICK_AGENTS:
         add(Problem(
             "time.duration",
@@ -73,6 +75,28 @@ def check_scenario(s: Scenario) -> list[Problem]:
     order = {"time": 0, "world": 1, "task": 2, "agents": 3, "placement": 4}
     problems.sort(key=lambda p: order.get(re.split(r"[.\[]", p.path)[0], 5))
     return problems
+
+
+def _check_faults(s: Scenario, index: dict[str, int], add: Add) -> None:
+    """Faults name agents of the scenario and happen within the run."""
+    duration = s.time.duration
+    for k, fault in enumerate(s.faults):
+        where = f"faults[{k}]"
+        named = fault.agents if fault.kind == "partition" else [fault.agent]
+        field = "agents" if fault.kind == "partition" else "agent"
+        for j, agent in enumerate(named):
+            path = f"{where}.{field}" + (f"[{j}]" if fault.kind == "partition" else "")
+            if agent not in index:
+                add(Problem(path, f"{agent!r} is not an agent; agent ids are "
+                                  f"{_names(list(index))}"))
+        if fault.kind == "partition" and len(set(named)) != len(named):
+            add(Problem(f"{where}.agents", "an agent is listed twice"))
+        timed = isinstance(fault, KillAgent | StallAgent)
+        begin = fault.at if isinstance(fault, KillAgent | StallAgent) else fault.start
+        if begin >= duration:
+            key = "at" if timed else "from"
+            add(Problem(f"{where}.{key}", f"{begin:g} s is not before the end of the run "
+                                          f"(time.duration {duration:g} s)"))
 
 
 def _check_agents(s: Scenario, add: Add) -> dict[str, int]:

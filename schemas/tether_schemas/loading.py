@@ -21,6 +21,7 @@ from pydantic_core import ErrorDetails
 from tether_core.errors import PlacementError, Problem, ScenarioError, ScenarioInvalid
 
 from .checks import check_scenario, format_path
+from .faults import FAULT_KINDS, FAULT_MODELS, NoiseConfig
 
 try:  # libyaml: ~10x faster, and it refuses nesting deeper than 1000 levels by itself
     from yaml import CSafeLoader as _YamlLoader
@@ -53,9 +54,11 @@ _SECTIONS: dict[tuple[object, ...], type[BaseModel]] = {
     ("agents", int): AgentSpec,
     ("placement", "random"): RandomPlacement,
     ("lockstep",): LockstepConfig,
+    ("noise",): NoiseConfig,
+    **{("faults", int, kind): model for kind, model in FAULT_MODELS.items()},
 }
 # Where pydantic puts a discriminated union's tag into the loc (dropped from paths).
-_TAGGED = {"task": ("formation", "rendezvous"), "placement": ("random",)}
+_TAGGED = {"task": ("formation", "rendezvous"), "placement": ("random",), "faults": FAULT_KINDS}
 _TOP_KEYS = ", ".join(Scenario.model_fields)
 
 
@@ -266,6 +269,8 @@ def _problem(err: ErrorDetails) -> Problem:
     model = _section(loc[:-1])
     if len(loc) >= 2 and loc[0] in _TAGGED and loc[1] in _TAGGED[str(loc[0])]:
         loc = (loc[0], *loc[2:])  # ('task', 'formation', 'alpha') -> task.alpha
+    elif len(loc) >= 3 and loc[0] == "faults" and loc[2] in FAULT_KINDS:
+        loc = (*loc[:2], *loc[3:])  # ('faults', 0, 'delay', 'ticks') -> faults[0].ticks
     key_error = bool(loc) and loc[-1] == "[key]"  # pydantic's marker for a bad mapping key
     if key_error:
         loc = loc[:-1]

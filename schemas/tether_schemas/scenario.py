@@ -18,6 +18,8 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from .faults import MAX_FAULTS, Fault, NoiseConfig
+
 SCHEMA_VERSION = 1
 
 MAX_TICKS = 1_000_000
@@ -251,6 +253,13 @@ class Scenario(BaseModel):
     lockstep: LockstepConfig = Field(
         default_factory=LockstepConfig,
         description="Deadline and missed-command policy of distributed runs.",
+    )
+    faults: list[Fault] = Field(
+        default_factory=list, max_length=MAX_FAULTS,
+        description="Faults to inject (kill_agent, stall_agent, drop_messages, delay, partition).",
+    )
+    noise: NoiseConfig = Field(
+        default_factory=NoiseConfig, description="Seeded sensor noise on ranges and bearings."
     )
 
     @property

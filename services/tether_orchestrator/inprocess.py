@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tether_core.controllers import make_controller
+from tether_world.faults import FaultPlan, assemble, miss_event
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
 
@@ -46,12 +47,28 @@ def run_inprocess(
     emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "inprocess"})
     status = "completed"
     started = time.perf_counter()
+    plan = FaultPlan(scenario)
+    last = np.zeros((sim.n, 2))
     try:
         while not sim.done:
-            readings = sim.readings()
-            commands = [c.step(r) for c, r in zip(controllers, readings, strict=True)]
-            control = np.array([c.control for c in commands], dtype=np.float64)
-            phi = np.array([c.phi for c in commands], dtype=np.float64)
+            faults = plan.at(sim.tick)
+            for event in faults.events:
+                emit(event)
+            got = {}
+            for k, reading in enumerate(plan.readings(sim.readings(), faults)):
+                if k in faults.no_reading:
+                    continue
+                command = controllers[k].step(reading)
+                if k not in faults.command_lost:
+                    got[k] = command
+            assembled = assemble(sim.n, got, last, scenario.lockstep.on_miss)
+            if assembled is None:
+                status = "aborted"
+                break
+            control, phi, missing = assembled
+            for k in missing:
+                emit(miss_event(sim, k, faults, scenario.lockstep.on_miss))
+            last = control
             for event in sim.step(control, phi):
                 emit(event)
             if run is not None:
@@ -63,6 +80,7 @@ def run_inprocess(
         status = "interrupted"
     wall = time.perf_counter() - started
     metrics = finish_metrics(sim, wall, status, mode="inprocess")
+    metrics["faults"] = plan.counts
     emit({"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status})
     if run is not None:
         run.write_arrays(sim.trajectory(), sim.series.arrays() | {"t": sim.trajectory()["t"]})

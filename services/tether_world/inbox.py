@@ -30,16 +30,22 @@ class CommandInbox:
         self._cond = threading.Condition()
         self._tick = -1
         self._slots: dict[int, Command] = {}
+        self._ignore: set[int] = set()
         self._stop: str | None = None
         # (key, reason) -> count, since the last :meth:`take_drops`
         self._drops: Counter[tuple[str, str]] = Counter()
         self.dropped_total = 0
 
-    def open(self, tick: int) -> None:
-        """Start collecting tick ``tick``'s commands; earlier ones become stale."""
+    def open(self, tick: int, ignore: set[int] | None = None) -> None:
+        """Start collecting tick ``tick``'s commands; earlier ones become stale.
+
+        Commands of the agents in ``ignore`` (lost to an injected fault) are dropped,
+        and :meth:`wait` does not wait for them.
+        """
         with self._cond:
             self._tick = tick
             self._slots = {}
+            self._ignore = ignore or set()
 
     def offer(self, key: str, payload: bytes) -> None:
         """Take one sample from the bus (any thread)."""
@@ -57,11 +63,13 @@ class CommandInbox:
             if command.tick != self._tick:
                 reason = "stale_tick" if command.tick < self._tick else "future_tick"
                 self._drop_locked(key, reason)
+            elif idx in self._ignore:
+                self._drop_locked(key, "fault_injected")
             elif idx in self._slots:
                 self._drop_locked(key, "duplicate")
             else:
                 self._slots[idx] = command
-                if len(self._slots) == len(self.index):
+                if len(self._slots) + len(self._ignore) >= len(self.index):
                     self._cond.notify_all()
 
     def request_stop(self, reason: str) -> None:
@@ -78,7 +86,7 @@ class CommandInbox:
         """The commands in hand when all came, the deadline passed, or a stop was asked."""
         end = time.monotonic() + timeout
         with self._cond:
-            while len(self._slots) < len(self.index) and self._stop is None:
+            while len(self._slots) + len(self._ignore) < len(self.index) and self._stop is None:
                 left = end - time.monotonic()
                 if left <= 0 or not self._cond.wait(left):
                     break

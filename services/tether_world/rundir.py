@@ -73,7 +73,7 @@ class RunDirectory:
 
     def write_scenario(self, scenario: Scenario) -> None:
         """The resolved scenario: every default filled, every start resolved."""
-        text = json.dumps(scenario.model_dump(mode="json"), indent=2)
+        text = json.dumps(scenario.model_dump(mode="json", by_alias=True), indent=2)
         (self.path / "scenario.json").write_text(text + "\n", encoding="utf-8")
 
     def event(self, event: dict[str, Any]) -> None:

@@ -21,8 +21,8 @@ import numpy as np
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack, sensor_message
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
-from tether_core.controllers import Command
 from tether_schemas.wire import ControlMsg, EventMsg
+from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
 from tether_world.inbox import CommandInbox
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
@@ -58,10 +58,11 @@ class World:
         self.run = run
         self.sim = Simulation(scenario)
         self.inbox = CommandInbox(run_id, self.sim.agent_ids)
+        self.plan = FaultPlan(scenario)
+        self.tick_faults = TickFaults()
         self.started = False
         self.missed = 0
         self.last = np.zeros((self.sim.n, 2))  # the "hold" policy's memory
-        self.last_phi = np.full(self.sim.n, np.nan)
         self.sensor_pubs = [fast_publisher(session, keys.sensor(run_id, a))
                             for a in self.sim.agent_ids]
         self.state_pub = fast_publisher(session, keys.state(run_id))
@@ -121,11 +122,21 @@ class World:
         return self._start.wait(timeout) and self.inbox.stop_reason is None
 
     def publish_readings(self) -> None:
-        """Open the inbox for the current tick and send every agent its reading."""
+        """Open the inbox for the current tick and send every agent its reading.
+
+        Agents the faults cut off get nothing; the inbox neither waits for them nor
+        for agents whose command the faults will lose.
+        """
         sim = self.sim
-        self.inbox.open(sim.tick)
-        for reading, pub in zip(sim.readings(), self.sensor_pubs, strict=True):
-            pub.put(pack(sensor_message(reading)))
+        self.tick_faults = self.plan.at(sim.tick)
+        tf = self.tick_faults
+        for event in tf.events:
+            self.emit(event)
+        self.inbox.open(sim.tick, ignore=tf.no_reading | tf.command_lost)
+        readings = self.plan.readings(sim.readings(), tf)
+        for k, (reading, pub) in enumerate(zip(readings, self.sensor_pubs, strict=True)):
+            if k not in tf.no_reading:
+                pub.put(pack(sensor_message(reading)))
 
     def step(self, deadline: float, policy: str) -> str | None:
         """One tick (its readings are out already); returns a reason to stop, or None."""
@@ -133,12 +144,19 @@ class World:
         got = self.inbox.wait(deadline)
         if self.inbox.stop_reason:
             return self.inbox.stop_reason
-        control, phi = self._assemble(got, policy)
+        assembled = assemble(sim.n, got, self.last, policy)
         for key, reason, count in self.inbox.take_drops():
             self.emit({"tick": sim.tick, "t": sim.t, "kind": "command_dropped", "key": key,
                        "reason": reason, "count": count})
-        if control is None:
-            return "an agent missed its deadline and the policy is abort"
+        if assembled is None:
+            late = [a for k, a in enumerate(sim.agent_ids) if k not in got]
+            return (f"the commands of {', '.join(late[:10])} did not come and the miss "
+                    "policy is abort")
+        control, phi, missing = assembled
+        for k in missing:
+            self.emit(miss_event(sim, k, self.tick_faults, policy))
+            self.missed += k not in self.tick_faults.command_lost | self.tick_faults.no_reading
+        self.last = control
         sim.advance(control, phi)
         if not sim.done:
             self.publish_readings()  # the agents work on k+1 while we measure it
@@ -147,26 +165,6 @@ class World:
         self.run.log_state(sim)
         self.state_pub.put(pack(state_message(sim)))
         return None
-
-    def _assemble(self, got: dict[int, Command], policy: str) -> tuple[Any, Any]:
-        sim = self.sim
-        control = np.empty((sim.n, 2))
-        phi = np.empty(sim.n)
-        for k, agent in enumerate(sim.agent_ids):
-            command = got.get(k)
-            if command is not None:
-                control[k], phi[k] = command.control, command.phi
-                continue
-            self.missed += 1
-            self.emit({"tick": sim.tick, "t": sim.t, "kind": "deadline_missed", "agent": agent,
-                       "policy": policy})
-            if policy == "abort":
-                return None, None
-            control[k] = self.last[k] if policy == "hold" else 0.0
-            phi[k] = np.nan
-        self.last = control
-        return control, phi
-
 
 def serve(
     scenario: Scenario,
@@ -236,7 +234,7 @@ def _finish(world: World, status: str, reason: str, wall: float) -> RunOutcome:
     sim = world.sim
     metrics = finish_metrics(sim, wall, status, mode="distributed")
     metrics.update(missed_deadlines=world.missed, commands_dropped=world.inbox.dropped_total,
-                   run_id=world.run_id, stop_reason=reason)
+                   run_id=world.run_id, stop_reason=reason, faults=world.plan.counts)
     # The metrics ride along, so that an orchestrator on another machine (--attach) can
     # report the run without reading the world's run directory.
     stop = {"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status, "reason": reason,
