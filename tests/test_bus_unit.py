@@ -96,3 +96,16 @@ def test_inbox_wait_returns_on_stop() -> None:
     inbox.open(0)
     inbox.request_stop("because")
     assert inbox.wait(30.0) == {} and inbox.stop_reason == "because"
+
+
+def test_inbox_does_not_wait_for_a_dead_agent() -> None:
+    inbox = CommandInbox(RUN, ("a0", "a1"))
+    inbox.open(0)
+    inbox.offer(keys.command(RUN, "a0"), command(0))
+    inbox.set_alive("a1", False)
+    assert list(inbox.wait(30.0)) == [0]  # returns at once, not after 30 s
+    assert inbox.dead() == {1}
+    inbox.set_alive("a1", True)
+    inbox.open(1)
+    inbox.offer(keys.command(RUN, "a0"), command(1))
+    assert list(inbox.wait(0.05)) == [0]  # a1 is alive again: waited for (until the deadline)

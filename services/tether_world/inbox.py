@@ -31,6 +31,7 @@ class CommandInbox:
         self._tick = -1
         self._slots: dict[int, Command] = {}
         self._ignore: set[int] = set()
+        self._dead: set[int] = set()  # agents whose liveliness token is gone
         self._stop: str | None = None
         # (key, reason) -> count, since the last :meth:`take_drops`
         self._drops: Counter[tuple[str, str]] = Counter()
@@ -69,8 +70,21 @@ class CommandInbox:
                 self._drop_locked(key, "duplicate")
             else:
                 self._slots[idx] = command
-                if len(self._slots) + len(self._ignore) >= len(self.index):
+                if self._complete():
                     self._cond.notify_all()
+
+    def set_alive(self, agent: str, alive: bool) -> None:
+        """An agent's token came or went: do not wait for a dead agent (any thread)."""
+        idx = self.index.get(agent)
+        if idx is None:
+            return
+        with self._cond:
+            (self._dead.discard if alive else self._dead.add)(idx)
+            self._cond.notify_all()
+
+    def dead(self) -> set[int]:
+        with self._cond:
+            return set(self._dead)
 
     def request_stop(self, reason: str) -> None:
         with self._cond:
@@ -86,11 +100,15 @@ class CommandInbox:
         """The commands in hand when all came, the deadline passed, or a stop was asked."""
         end = time.monotonic() + timeout
         with self._cond:
-            while len(self._slots) + len(self._ignore) < len(self.index) and self._stop is None:
+            while not self._complete() and self._stop is None:
                 left = end - time.monotonic()
                 if left <= 0 or not self._cond.wait(left):
                     break
             return dict(self._slots)
+
+    def _complete(self) -> bool:
+        """Every agent that can answer has (lock held)."""
+        return len(self._slots.keys() | self._ignore | self._dead) >= len(self.index)
 
     def take_drops(self) -> list[tuple[str, str, int]]:
         """(key, reason, count) of the drops since the last call."""

@@ -69,6 +69,7 @@ class World:
         self.events_pub = fast_publisher(session, keys.events(run_id))
         self._start = threading.Event()
         self._alive: set[str] = set()
+        self.liveliness_changes: list[tuple[str, bool]] = []  # drained into events per tick
         self._alive_changed = threading.Condition()
 
     # -- bus callbacks (zenoh threads) -------------------------------------------------
@@ -91,12 +92,14 @@ class World:
         parsed = keys.parse_alive(self.run_id, str(sample.key_expr))
         if parsed is None or parsed[0] != "agent":
             return
+        alive = sample.kind == zenoh.SampleKind.PUT
         with self._alive_changed:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._alive.add(parsed[1])
-            else:
-                self._alive.discard(parsed[1])
+            (self._alive.add if alive else self._alive.discard)(parsed[1])
             self._alive_changed.notify_all()
+        # The lock-step stops waiting for a dead agent at once (within the tick), and
+        # waits for it again from the tick after its token is back.
+        self.inbox.set_alive(parsed[1], alive)
+        self.liveliness_changes.append((parsed[1], alive))
 
     def wait_for_agents(self, timeout: float) -> bool:
         """Until every agent's token is seen here: their sensor subscribers reached us first."""
@@ -121,6 +124,14 @@ class World:
         """Until the orchestrator says start (True), or stop, or the timeout (False)."""
         return self._start.wait(timeout) and self.inbox.stop_reason is None
 
+    def _report_liveliness(self) -> None:
+        """agent_lost / agent_alive events for the token changes since the last tick."""
+        while self.liveliness_changes:
+            agent, alive = self.liveliness_changes.pop(0)
+            if self.sim.tick > 0 or not alive:
+                self.emit({"tick": self.sim.tick, "t": self.sim.t, "agent": agent,
+                           "kind": "agent_alive" if alive else "agent_lost"})
+
     def publish_readings(self) -> None:
         """Open the inbox for the current tick and send every agent its reading.
 
@@ -144,6 +155,7 @@ class World:
         got = self.inbox.wait(deadline)
         if self.inbox.stop_reason:
             return self.inbox.stop_reason
+        self._report_liveliness()
         assembled = assemble(sim.n, got, self.last, policy)
         for key, reason, count in self.inbox.take_drops():
             self.emit({"tick": sim.tick, "t": sim.t, "kind": "command_dropped", "key": key,
@@ -153,9 +165,13 @@ class World:
             return (f"the commands of {', '.join(late[:10])} did not come and the miss "
                     "policy is abort")
         control, phi, missing = assembled
+        dead = self.inbox.dead()
         for k in missing:
-            self.emit(miss_event(sim, k, self.tick_faults, policy))
-            self.missed += k not in self.tick_faults.command_lost | self.tick_faults.no_reading
+            event = miss_event(sim, k, self.tick_faults, policy)
+            if k in dead and event["cause"] == "deadline":
+                event.update(kind="command_lost", cause="agent_dead")
+            self.emit(event)
+            self.missed += event["kind"] == "deadline_missed"
         self.last = control
         sim.advance(control, phi)
         if not sim.done:
