@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from tether_orchestrator.inprocess import Progress as ProgressFn
@@ -32,20 +32,19 @@ def progress_bar(label: str, enabled: bool) -> Iterator[ProgressFn | None]:
         TimeRemainingColumn(),
     )
     bar = Progress(*columns, console=Console(stderr=True), transient=True)
-    task = bar.add_task(label, total=None)
-    running = False
+    task: TaskID | None = None
 
     def update(tick: int, total: int) -> None:
-        nonlocal running
-        if not running:
+        nonlocal task
+        if task is None:
+            task = bar.add_task(label, total=total)
             bar.start()
-            running = True
         bar.update(task, completed=tick, total=total)
 
     try:
         yield update
     finally:
-        if running:
+        if task is not None:
             bar.stop()
 
 
