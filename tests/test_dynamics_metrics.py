@@ -58,3 +58,20 @@ def test_convergence_time() -> None:
     assert convergence_time(t, np.array([3, 2, 0.5, 0.1, 0.05]), 1.0) == 1.0
     assert convergence_time(t, np.array([3, 0.1, 2, 0.1, 0.05]), 1.0) == 1.5
     assert convergence_time(t, np.array([3, 2, 2, 2, 2.0]), 1.0) is None
+
+
+def test_sparse_fiedler_matches_dense() -> None:
+    rng = np.random.default_rng(3)
+    n = 600
+    positions = rng.uniform(-12.0, 12.0, size=(n, 2))
+    model = SensorModel(tuple(f"a{k}" for k in range(n)), 100.0, 2.5, np.zeros((0, 2)),
+                        (False,) * n)
+    pi, pj = model.neighbor_pairs(positions)
+    lap = np.zeros((n, n))
+    lap[pi, pj] = -1.0
+    lap[np.arange(n), np.arange(n)] = -lap.sum(axis=1)
+    dense = float(np.linalg.eigvalsh(lap)[1])
+    if is_connected(n, pi, pj):
+        assert fiedler_value(n, pi, pj) == pytest.approx(dense, rel=1e-8)
+    else:
+        assert fiedler_value(n, pi, pj) == 0.0 and dense == pytest.approx(0.0, abs=1e-9)

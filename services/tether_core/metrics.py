@@ -19,21 +19,33 @@ from scipy.spatial import cKDTree
 from tether_core.geometry import FloatArray, norms, wrap_angles
 from tether_core.sensing import DENSE_MAX, upper_pairs
 
-# Above this many agents a dense eigensolve per tick costs more than the run;
-# connectivity is then still exact (graph components) and lambda_2 is NaN.
-DENSE_FIEDLER_MAX = 1000
+# Up to this many agents a dense eigensolve is cheapest; above it, a sparse
+# shift-invert Lanczos on the Laplacian (O(edges) per iteration, not O(N^3)).
+DENSE_FIEDLER_MAX = 200
 
 
 def fiedler_value(n: int, pi: np.ndarray, pj: np.ndarray) -> float:
     """lambda_2 of the Laplacian of the graph with directed pairs (pi, pj) listed both ways."""
     if n < 2:
         return 0.0
-    if n > DENSE_FIEDLER_MAX:
-        return float("nan")
-    lap = np.zeros((n, n))
-    lap[pi, pj] = -1.0
-    lap[np.arange(n), np.arange(n)] = -lap.sum(axis=1)
-    return float(np.linalg.eigvalsh(lap)[1])
+    if n <= DENSE_FIEDLER_MAX:
+        lap = np.zeros((n, n))
+        lap[pi, pj] = -1.0
+        lap[np.arange(n), np.arange(n)] = -lap.sum(axis=1)
+        return float(np.linalg.eigvalsh(lap)[1])
+    if not is_connected(n, pi, pj):
+        return 0.0  # exact: lambda_2 = 0 iff the graph is disconnected
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import eigsh
+
+    adj = coo_matrix((np.ones(len(pi)), (pi, pj)), shape=(n, n)).tocsc()
+    lap = diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+    # The two eigenvalues nearest a small negative shift are 0 and lambda_2; a fixed
+    # start vector keeps the iteration (and so the last bits) reproducible.
+    start = np.linspace(1.0, 2.0, n)
+    values = eigsh(lap.tocsc(), k=2, sigma=-1e-3, which="LM", v0=start,
+                   return_eigenvectors=False)
+    return float(np.sort(values)[1])
 
 
 def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
