@@ -83,6 +83,8 @@ class World:
             return
         if msg.kind == "stop":
             self.inbox.request_stop(msg.reason or "stop requested")
+            with self._alive_changed:
+                self._alive_changed.notify_all()  # and wait_for_agents
         self._start.set()  # a stop before the start must wake wait_for_start too
 
     def on_token(self, sample: Any) -> None:
@@ -105,7 +107,9 @@ class World:
         """Until every agent's token is seen here: their sensor subscribers reached us first."""
         wanted = set(self.sim.agent_ids)
         with self._alive_changed:
-            return self._alive_changed.wait_for(lambda: wanted <= self._alive, timeout)
+            self._alive_changed.wait_for(
+                lambda: wanted <= self._alive or self.inbox.stop_reason is not None, timeout)
+            return wanted <= self._alive and self.inbox.stop_reason is None
 
     def on_remote_event(self, sample: Any) -> None:
         """Events from the orchestrator (or others) go into events.jsonl too."""
@@ -213,7 +217,8 @@ def serve(
                 if not world.wait_for_start(start_timeout):
                     status, reason = "stopped", world.inbox.stop_reason or "never started"
                 elif not world.wait_for_agents(start_timeout):
-                    status, reason = "stopped", "not every agent's token reached the world"
+                    status, reason = "stopped", (world.inbox.stop_reason
+                                                 or "not every agent's token reached the world")
                 else:
                     started = time.perf_counter()
                     world.emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "distributed",
