@@ -96,12 +96,24 @@ MODULE_COMMANDS: dict[str, ModuleCommand] = {
                          "tether_orchestrator.run_cli"),
     "sweep": ModuleCommand("run a scenario in process for many placement seeds; success rate",
                            "tether_orchestrator.sweep"),
+    "router": ModuleCommand("a Zenoh router for runs across machines; logs who connects",
+                            "tether_router.cli"),
+    "finish": ModuleCommand("write the run directory of a crashed run from its tick log",
+                            "tether_world.recover"),
     "world": ModuleCommand("the world service of one run (started by tether run)",
                            "tether_world.cli"),
     "agent": ModuleCommand("one agent process (started by tether run)", "tether_agent.cli",
                            "add_agent_arguments", "agent_main"),
     "agents": ModuleCommand("an agent host: many agents in one process (started by tether run)",
                             "tether_agent.cli", "add_host_arguments", "host_main"),
+    "recorder": ModuleCommand("record a run to Rerun: DIR/recording.rrd and live viewers "
+                              "(started by tether run)", "tether_recorder.cli"),
+    "view": ModuleCommand("open a run's recording in the Rerun viewer (or the web viewer)",
+                          "tether_recorder.view"),
+    "plot": ModuleCommand("write the paper's figures of a run as PNG files",
+                          "tether_figures.cli", "add_plot_arguments", "plot_main"),
+    "field": ModuleCommand("render an agent's potential field phi_i as a PNG and into Rerun",
+                           "tether_figures.cli", "add_field_arguments", "field_main"),
 }
 
 

@@ -1,13 +1,18 @@
 """The distributed run: world and agents as processes on Zenoh, started and stopped here.
 
 1. Write the run directory's scenario.json; choose a run id and a loopback port.
-2. Start the world (listening on the port), then the agents (connecting to it;
-   one per process, or hosts of ``agents_per_process``).
+2. Start the recorder if asked (it writes DIR/recording.rrd), the world
+   (listening on the port), then the agents (connecting to it; one per process,
+   or hosts of ``agents_per_process``).
 3. Wait for every liveliness token until the start-up deadline; name the ones
    that never came.
 4. Tell the world to start; follow its state for progress.
-5. On the last tick, Ctrl-C or the death of any child: make the world finish the
-   run directory (stop with a reason), then stop every process.
+5. On the last tick, Ctrl-C or the death of the world or an agent: make the world
+   finish the run directory (stop with a reason), give the recorder time to log
+   the end, then stop every process.
+
+The recorder never holds the run back: its death is a warning, not a reason to
+stop, and the world does not wait for it (it is only a subscriber).
 """
 
 from __future__ import annotations
@@ -31,9 +36,14 @@ from tether_world.rundir import RunDirectory
 from tether_world.simulation import RunOutcome
 
 if TYPE_CHECKING:
+    from tether_recorder.options import ViewerOptions
     from tether_schemas.scenario import Scenario
 
 Progress = Callable[[int, int], None]
+Say = Callable[[str], None]
+RECORDER = "recorder"
+# After the world has finished: how long the recorder may take to log the rest.
+RECORDER_GRACE = 60.0
 
 
 def new_run_id(name: str) -> str:
@@ -86,10 +96,15 @@ def run_distributed(
     startup_timeout: float = 30.0,
     progress: Progress | None = None,
     on_started: Callable[[Children], None] | None = None,
+    recorder: ViewerOptions | None = None,
+    say: Say | None = None,
 ) -> RunOutcome:
     """Run ``scenario`` as services; the world writes ``run``'s data.
 
-    ``on_started`` sees the started processes (tests use it to kill one).
+    ``recorder``: start the recorder service with these viewer options (None:
+    no recorder). ``say`` gets warnings (the recorder died, its viewer was
+    unavailable). ``on_started`` sees the started processes (tests use it to
+    kill one).
     """
 
     run.write_scenario(scenario)
@@ -109,17 +124,18 @@ def run_distributed(
         # Every child first: forking is only safe before our own zenoh session exists.
         fork = children.can_fork()
         for spec in service_specs(scenario, run_id, Path(scenario_file), run.path,
-                                  world_opts, child_opts, agents_per_process):
+                                  world_opts, child_opts, agents_per_process, recorder):
             if fork:
                 children.fork(spec.name, spec.target)
             else:
                 children.spawn(spec.name, spec.argv)
-        world = children.children[0]
+        world = next(c for c in children.children if c.name == "world")
         if on_started is not None:
             on_started(children)
         with open_session(child_opts) as session:
             startup = _drive(session, scenario, run_id, watch, world, children,
-                             startup_timeout, progress, started)
+                             startup_timeout, progress, started, say or _ignore)
+        _await_recorder(children, recorder, watch, say or _ignore)
     finally:
         children.stop_all()
     outcome = _read_outcome(run.path, world, watch.tick)
@@ -141,14 +157,24 @@ class ServiceSpec:
 def service_specs(
     scenario: Scenario, run_id: str, scenario_file: Path, out: Path,
     world_opts: ZenohOptions, child_opts: ZenohOptions, per_process: int,
+    recorder: ViewerOptions | None = None,
 ) -> list[ServiceSpec]:
-    """The world first, then the agent processes (one agent each, or hosts)."""
-    specs = [ServiceSpec(
+    """The recorder (if any) first, so that it is subscribed before state 0 exists; then
+    the world; then the agent processes (one agent each, or hosts)."""
+    specs = []
+    if recorder is not None:
+        specs.append(ServiceSpec(
+            RECORDER,
+            tether_command("recorder", "--run", run_id, "--scenario", str(scenario_file),
+                           "--out", str(out), *recorder.argv(), *child_opts.argv()),
+            lambda: _recorder_target(scenario, run_id, out, child_opts, recorder),
+        ))
+    specs.append(ServiceSpec(
         "world",
         tether_command("world", "--run", run_id, "--scenario", str(scenario_file),
                        "--out", str(out), *world_opts.argv()),
         lambda: _world_target(scenario, run_id, out, world_opts),
-    )]
+    ))
     for ids in agent_groups(scenario.agent_ids, per_process):
         name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
         which = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
@@ -169,6 +195,15 @@ def _world_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions
     return 0 if serve(scenario, run_id, out, opts).status == "completed" else 1
 
 
+def _recorder_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions,
+                     viewer: ViewerOptions) -> int:
+    from tether_bus.process import service_setup
+    from tether_recorder.service import record
+
+    service_setup()
+    return record(scenario, run_id, out / "recording.rrd", opts, viewer, out / "logs")
+
+
 def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOptions) -> int:
     from tether_agent.host import run_host
     from tether_bus.process import service_setup
@@ -180,7 +215,7 @@ def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOpt
 
 def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: Child,
            children: Children, startup_timeout: float, progress: Progress | None,
-           started: float) -> float:
+           started: float, say: Say) -> float:
     """Wait for every token, start the clock, follow the run; the start-up time in s."""
     control = session.declare_publisher(keys.control(run_id))
     with (
@@ -190,7 +225,9 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
     ):
         try:
             expected = {"world/world"} | {f"agent/{a}" for a in scenario.agent_ids}
-            _await_tokens(watch, expected, children, startup_timeout)
+            if _child(children, RECORDER) is not None:
+                expected.add("recorder/recorder")
+            await_tokens(watch, expected, children, startup_timeout, say)
             startup = time.perf_counter() - started
             control.put(pack({"kind": "start", "reason": ""}))
             reason = _follow(watch, world, children, scenario.time.ticks, progress)
@@ -205,10 +242,17 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
     return startup
 
 
-def _await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float) -> None:
+def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float,
+                  say: Say | None = None) -> None:
     end = time.monotonic() + timeout
     while not expected <= watch.alive:
         dead = children.dead()
+        recorder = next((c for c in dead if c.name == RECORDER), None)
+        if recorder is not None and "recorder/recorder" in expected:
+            expected.discard("recorder/recorder")  # the run goes on without a recording
+            (say or _ignore)(_death_message(recorder, "before the run started")
+                             + " The run goes on without a recording.")
+        dead = [c for c in dead if c.name != RECORDER]
         if dead:
             raise SimulationError(_death_message(dead[0], "before the run started"))
         left = end - time.monotonic()
@@ -229,7 +273,7 @@ def _follow(watch: Watch, world: Child, children: Children, ticks: int,
     while world.exited() is None:
         if progress is not None:
             progress(watch.tick, ticks)
-        dead = [c for c in children.dead() if c is not world]
+        dead = [c for c in children.dead() if c is not world and c.name != RECORDER]
         if dead:
             return _death_message(dead[0], f"at tick {watch.tick}")
         watch.changed.clear()
@@ -237,6 +281,42 @@ def _follow(watch: Watch, world: Child, children: Children, ticks: int,
     if progress is not None:
         progress(watch.tick, ticks)
     return ""
+
+
+def _child(children: Children, name: str) -> Child | None:
+    return next((c for c in children.children if c.name == name), None)
+
+
+def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Watch,
+                    say: Say) -> None:
+    """Let the recorder log the end of the run and close its file (it exits by itself on
+    the world's run_stop); then say what it reported about its viewer, if anything."""
+    child = _child(children, RECORDER)
+    if child is None or viewer is None:
+        return
+    if "recorder/recorder" not in watch.alive | watch.gone:
+        return  # it never came alive; await_tokens said so
+    code = children.wait(child, timeout=RECORDER_GRACE + viewer.linger)
+    if code is None:
+        say(f"The recorder was still logging {RECORDER_GRACE + viewer.linger:g} s after the "
+            f"run; it is stopped now and its file closed (see {child.log}).")
+    elif code != 0:
+        say(_death_message(child, "during the run") + " The recording may be incomplete.")
+    for line in _recorder_notes(child):
+        say(line)
+
+
+def _recorder_notes(child: Child) -> list[str]:
+    """The recorder's warnings about its viewer, from its log."""
+    try:
+        lines = child.log.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return []
+    return [x for x in lines if x.startswith("recorder: viewer mode")]
+
+
+def _ignore(_: str) -> None:
+    return None
 
 
 def _death_message(child: Child, when: str) -> str:

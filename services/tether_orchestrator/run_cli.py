@@ -11,6 +11,7 @@ from rich.console import Console
 from tether_bus.config import ZenohOptions, add_zenoh_arguments
 from tether_core.errors import SimulationError, TetherError
 from tether_orchestrator.summary import print_summary, progress_bar
+from tether_recorder.options import ViewerOptions, add_viewer_arguments
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import RunOutcome
 
@@ -38,8 +39,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--startup-timeout", type=float, default=30.0, metavar="S",
         help="seconds to wait for every service's liveliness token (default 30)",
     )
+    parser.add_argument(
+        "--attach", action="store_true",
+        help="drive services already running (started by hand or by deploy/tether-deploy with "
+             "--run RUN) instead of starting them; the run directory is the world's --out",
+    )
+    parser.add_argument("--run", metavar="RUN", default=None,
+                        help="with --attach: the run id the services were started with")
+    parser.add_argument("--expect-recorder", action="store_true",
+                        help="with --attach: also wait for the recorder's liveliness token")
     parser.add_argument("--force", action="store_true", help="overwrite a run already in --out")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
+    parser.add_argument(
+        "--no-recorder", action="store_true",
+        help="no Rerun recording (by default the recorder service writes DIR/recording.rrd; "
+             "in-process runs get theirs from the run's data after the run)",
+    )
+    add_viewer_arguments(parser)
     add_zenoh_arguments(parser)
 
 
@@ -64,9 +80,19 @@ def main(args: argparse.Namespace) -> int:
     from tether_schemas.loading import load_scenario
 
     err = Console(stderr=True)
+    if args.attach or args.run or args.expect_recorder:
+        return _attach_main(args, err)
     if args.agents_per_process < 1:
         _say(err, "--agents-per-process: expected a whole number >= 1, "
                   f"got {args.agents_per_process}")
+        return EXIT_BAD_INPUT
+    try:
+        viewer = None if args.no_recorder else ViewerOptions.from_args(args)
+    except ValueError as exc:
+        _say(err, str(exc))
+        return EXIT_BAD_INPUT
+    if args.no_recorder and (args.viewer not in (None, "none") or args.connect_viewer):
+        _say(err, "--no-recorder: there is no recording to show in a viewer; drop --viewer")
         return EXIT_BAD_INPUT
     try:
         scenario = load_scenario(args.scenario)
@@ -75,9 +101,11 @@ def main(args: argparse.Namespace) -> int:
     except TetherError as exc:
         _say(err, str(exc))
         return EXIT_BAD_INPUT
+    if viewer is not None and viewer.announce():  # one line, unwrapped: it holds a URL
+        err.print(viewer.announce(), markup=False, highlight=False, soft_wrap=True)
     try:
         with progress_bar(scenario.name, enabled=not args.quiet) as progress:
-            outcome = _run(args, scenario, run, progress)
+            outcome = _run(args, scenario, run, progress, viewer, lambda text: _say(err, text))
     except KeyboardInterrupt:
         _say(err, f"Interrupted; the run directory records how far it got: {out}")
         return EXIT_INTERRUPTED
@@ -98,11 +126,15 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress) -> RunOutcome:  # type: ignore[no-untyped-def]
+def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # type: ignore[no-untyped-def]
+         viewer: ViewerOptions | None, say) -> RunOutcome:
     if args.inprocess:
         from tether_orchestrator.inprocess import run_inprocess
 
-        return run_inprocess(scenario, run, progress)[1]
+        outcome = run_inprocess(scenario, run, progress)[1]
+        if viewer is not None:
+            _record_inprocess(run, viewer, say)
+        return outcome
     from tether_orchestrator.distributed import run_distributed
 
     return run_distributed(
@@ -110,4 +142,68 @@ def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress) -> Run
         agents_per_process=args.agents_per_process,
         startup_timeout=args.startup_timeout,
         progress=progress,
+        recorder=viewer,
+        say=say,
     )
+
+
+def _record_inprocess(run: RunDirectory, viewer: ViewerOptions, say) -> None:  # type: ignore[no-untyped-def]
+    """The in-process run's recording, from its run directory: the recorder's own logging
+    code and layout, after the run, so that the reference run's timing is untouched."""
+    from tether_core.errors import TetherError
+    from tether_recorder.offline import record_run_dir
+
+    try:
+        record_run_dir(run.path, viewer=viewer, say=say)
+    except (TetherError, OSError) as exc:
+        say(f"No recording: {exc}")
+
+
+def _attach_main(args: argparse.Namespace, err: Console) -> int:
+    """`tether run --attach --run RUN`: start, follow and report services already running."""
+    import json
+
+    from tether_orchestrator.attach import run_attached
+    from tether_schemas.loading import load_scenario
+
+    problems = []
+    if not args.attach:
+        problems.append("--run and --expect-recorder go with --attach")
+    if args.attach and not args.run:
+        problems.append("--attach: needs --run RUN, the run id the services were started with")
+    if args.inprocess:
+        problems.append("--inprocess: cannot attach to services and run in process at once")
+    if args.agents_per_process != 1 or args.viewer not in (None, "none") or args.connect_viewer:
+        problems.append("--agents-per-process and --viewer are chosen where the services start; "
+                        "drop them with --attach")
+    if problems:
+        for line in problems:
+            _say(err, line)
+        return EXIT_BAD_INPUT
+    try:
+        scenario = load_scenario(args.scenario)
+    except TetherError as exc:
+        _say(err, str(exc))
+        return EXIT_BAD_INPUT
+    try:
+        with progress_bar(scenario.name, enabled=not args.quiet) as progress:
+            metrics = run_attached(scenario, args.run, ZenohOptions.from_args(args),
+                                   expect_recorder=args.expect_recorder,
+                                   startup_timeout=args.startup_timeout, progress=progress,
+                                   say=lambda text: _say(err, text))
+    except KeyboardInterrupt:
+        _say(err, "Interrupted; the world's run directory records how far it got.")
+        return EXIT_INTERRUPTED
+    except SimulationError as exc:
+        _say(err, f"The run failed: {exc}")
+        return EXIT_FAILED
+    where = args.out or Path("(the world's --out, on the world's host)")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    if not args.quiet:
+        print_summary(metrics, where)
+    status = metrics.get("status")
+    if status == "completed":
+        return 0
+    return EXIT_INTERRUPTED if "Ctrl-C" in str(metrics.get("stop_reason", "")) else EXIT_FAILED

@@ -1,0 +1,1 @@
+"""`tether router`: a Zenoh router for runs that span machines (see docs/deploy.md)."""
