@@ -26,6 +26,12 @@ def tether_processes() -> dict[int, str]:
     return out
 
 
+def leftovers(tmp: Path) -> list[int]:
+    """Tether processes of this test only: their command lines name its tmp_path (a
+    scan of every Tether process would also kill a concurrent test run's)."""
+    return sorted(pid for pid, cmd in tether_processes().items() if str(tmp) in cmd)
+
+
 def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
     """Poll ``condition`` until true; fail naming ``what`` after ``timeout`` seconds."""
     end = time.monotonic() + timeout

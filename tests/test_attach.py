@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from proctools import kill_all, tether_processes, wait_until
+from proctools import kill_all, leftovers, wait_until
 from tether_bus.config import ZenohOptions
 from tether_core.errors import SimulationError
 from tether_orchestrator.attach import run_attached
@@ -26,12 +26,6 @@ from tether_world.rundir import RunDirectory
 
 pytestmark = pytest.mark.e2e
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def leftovers(tmp: Path) -> list[int]:
-    """Tether processes of this test only: their command lines name its tmp_path (a
-    scan of every Tether process would also kill a concurrent test run's)."""
-    return sorted(pid for pid, cmd in tether_processes().items() if str(tmp) in cmd)
 
 
 class Services:
