@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -91,4 +92,15 @@ def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = 
     console.print(f"Run directory: {out}")
     rrd = out / "recording.rrd"
     if rrd.exists():
-        console.print(f"Open it in the Rerun viewer: tether view {out}   (or: rerun {rrd})")
+        tether = _command("tether")
+        console.print(f"Open it in the Rerun viewer: {tether} view {out}   "
+                      f"(no display: {tether} view {out} --web)")
+
+
+def _command(name: str) -> str:
+    """``name`` if the shell finds it, else its path beside this interpreter (an
+    un-activated venv)."""
+    if shutil.which(name):
+        return name
+    beside = Path(sys.executable).parent / name
+    return str(beside) if beside.exists() else name
