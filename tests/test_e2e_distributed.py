@@ -107,9 +107,9 @@ def test_liveliness_deadline_names_the_missing_agents(tmp_path: Path,
                         startup_timeout=3.0)
 
 
-def test_killed_agent_ends_the_run_with_a_clear_message(tmp_path: Path) -> None:
-    doc = small(duration=60.0)
-    doc["time"]["realtime"] = 5.0  # slow enough to kill an agent mid-run
+def test_a_killed_agent_is_restarted_and_the_run_completes(tmp_path: Path) -> None:
+    doc = small(duration=25.0)
+    doc["time"]["realtime"] = 5.0  # 5 s of wall time: room for a kill and a restart
     started: list[Children] = []
     killed = threading.Event()
 
@@ -122,13 +122,38 @@ def test_killed_agent_ends_the_run_with_a_clear_message(tmp_path: Path) -> None:
     outcome = run_distributed(parse_scenario(doc), RunDirectory.create(tmp_path), ZenohOptions(),
                               progress=progress, on_started=started.append)
     assert killed.is_set()
-    assert outcome.status == "stopped"
-    assert "agent-r1 process was killed by signal 9" in outcome.metrics["stop_reason"]
-    assert 5 <= outcome.metrics["ticks"] < 600
+    assert outcome.status == "completed" and outcome.metrics["ticks"] == 250
+    events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
+    kinds = [e["kind"] for e in events]
+    assert "agent_died" in kinds and "agent_restarted" in kinds and "agent_lost" in kinds
+    assert kinds.index("agent_died") < kinds.index("agent_restarted")
+    assert any(e["kind"] == "agent_alive" and e["agent"] == "r1" for e in events)
     traj = np.load(tmp_path / "trajectory.npz")
-    assert traj["pose"].shape[0] == outcome.metrics["ticks"] + 1
-    last = json.loads((tmp_path / "events.jsonl").read_text().splitlines()[-1])
-    assert last["kind"] == "run_stop" and last["status"] == "stopped"
+    assert traj["pose"].shape[0] == 251
+
+
+@pytest.mark.parametrize("fault", [
+    {"kind": "kill_agent", "agent": "r2", "at": 1.0},
+    {"kind": "stall_agent", "agent": "r2", "at": 1.0, "duration": 1.5},
+], ids=["kill_agent", "stall_agent"])
+def test_process_faults_from_the_scenario(tmp_path: Path, fault: dict) -> None:  # type: ignore[type-arg]
+    doc = small(duration=20.0)
+    doc["time"]["realtime"] = 5.0
+    doc["lockstep"] = {"deadline": 0.3, "on_miss": "hold"}
+    doc["faults"] = [fault]
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    result = tether("run", str(path), "--out", str(tmp_path / "run"), "-q")
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["status"] == "completed" and metrics["ticks"] == 200
+    events = [json.loads(x) for x in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    kinds = [e["kind"] for e in events]
+    assert "fault_injected" in kinds
+    if fault["kind"] == "kill_agent":
+        assert "agent_restarted" in kinds
+    else:
+        assert "fault_end" in kinds and metrics["missed_deadlines"] >= 1
 
 
 def test_two_runs_at_once_do_not_disturb_each_other(tmp_path: Path) -> None:
@@ -216,3 +241,27 @@ def test_malformed_bus_traffic_is_dropped_and_changes_nothing(tmp_path: Path) ->
     drops = [json.loads(x) for x in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
     reasons = {e["reason"] for e in drops if e["kind"] == "command_dropped"}
     assert {"malformed", "future_tick", "unknown_agent"} <= reasons
+
+
+def test_a_killed_world_leaves_a_finished_run_directory(tmp_path: Path) -> None:
+    doc = small(duration=60.0)
+    doc["time"]["realtime"] = 5.0
+    started: list[Children] = []
+    killed = threading.Event()
+
+    def progress(tick: int, total: int) -> None:
+        if tick >= 10 and not killed.is_set():
+            world = next(c for c in started[0].children if c.name == "world")
+            os.kill(world.process.pid, signal.SIGKILL)
+            killed.set()
+
+    with pytest.raises(SimulationError, match=r"finished from ticks\.log"):
+        run_distributed(parse_scenario(doc), RunDirectory.create(tmp_path), ZenohOptions(),
+                        progress=progress, on_started=started.append)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["status"] == "crashed" and metrics["ticks"] >= 10
+    traj = np.load(tmp_path / "trajectory.npz")
+    assert traj["pose"].shape[0] == metrics["ticks"] + 1
+    reference = run_inprocess(parse_scenario(doc))[0].trajectory()
+    k = metrics["ticks"] + 1
+    assert traj["pose"].tobytes() == reference["pose"][:k].tobytes()

@@ -31,9 +31,11 @@ from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, open_session
 from tether_core.errors import SimulationError
 from tether_orchestrator.starters import Child, Children, free_port, tether_command
+from tether_orchestrator.supervisor import Supervisor
 from tether_schemas.wire import StateMsg
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import RunOutcome
+from tether_world.ticklog import LOG_NAME
 
 if TYPE_CHECKING:
     from tether_recorder.options import ViewerOptions
@@ -123,8 +125,9 @@ def run_distributed(
     try:
         # Every child first: forking is only safe before our own zenoh session exists.
         fork = children.can_fork()
-        for spec in service_specs(scenario, run_id, Path(scenario_file), run.path,
-                                  world_opts, child_opts, agents_per_process, recorder):
+        specs = service_specs(scenario, run_id, Path(scenario_file), run.path,
+                              world_opts, child_opts, agents_per_process, recorder)
+        for spec in specs:
             if fork:
                 children.fork(spec.name, spec.target)
             else:
@@ -134,7 +137,7 @@ def run_distributed(
             on_started(children)
         with open_session(child_opts) as session:
             startup = _drive(session, scenario, run_id, watch, world, children,
-                             startup_timeout, progress, started, say or _ignore)
+                             startup_timeout, progress, started, say or _ignore, specs)
         _await_recorder(children, recorder, watch, say or _ignore)
     finally:
         children.stop_all()
@@ -152,6 +155,7 @@ class ServiceSpec:
     name: str
     argv: list[str]
     target: Callable[[], int]
+    agents: tuple[str, ...] = ()  # the agents it hosts (none for the world, the recorder)
 
 
 def service_specs(
@@ -183,6 +187,7 @@ def service_specs(
             tether_command(*which, "--run", run_id, "--scenario", str(scenario_file),
                            *child_opts.argv()),
             lambda ids=ids: _host_target(scenario, run_id, ids, child_opts),  # type: ignore[misc]
+            tuple(ids),
         ))
     return specs
 
@@ -215,9 +220,11 @@ def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOpt
 
 def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: Child,
            children: Children, startup_timeout: float, progress: Progress | None,
-           started: float, say: Say) -> float:
+           started: float, say: Say, specs: list[ServiceSpec]) -> float:
     """Wait for every token, start the clock, follow the run; the start-up time in s."""
     control = session.declare_publisher(keys.control(run_id))
+    events = session.declare_publisher(keys.events(run_id))
+    supervisor = Supervisor(children, specs, scenario, lambda e: events.put(pack(e)))
     with (
         session.liveliness().declare_subscriber(keys.alive_all(run_id), watch.on_token,
                                                 history=True),
@@ -230,7 +237,7 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
             await_tokens(watch, expected, children, startup_timeout, say)
             startup = time.perf_counter() - started
             control.put(pack({"kind": "start", "reason": ""}))
-            reason = _follow(watch, world, children, scenario.time.ticks, progress)
+            reason = _follow(watch, world, supervisor, scenario.time.ticks, progress)
             if reason:
                 control.put(pack({"kind": "stop", "reason": reason}))
             if children.wait(world, timeout=max(10.0, scenario.lockstep.deadline * 2)) is None:
@@ -267,17 +274,18 @@ def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: 
         watch.changed.wait(min(left, 0.2))
 
 
-def _follow(watch: Watch, world: Child, children: Children, ticks: int,
+def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
             progress: Progress | None) -> str:
-    """Until the world exits: progress, and a stop reason if another child died."""
+    """Until the world exits: progress, process faults and restarts; a reason to stop if
+    an agent process cannot be kept alive."""
     while world.exited() is None:
         if progress is not None:
             progress(watch.tick, ticks)
-        dead = [c for c in children.dead() if c is not world and c.name != RECORDER]
-        if dead:
-            return _death_message(dead[0], f"at tick {watch.tick}")
+        reason = supervisor.poll(watch.tick)
+        if reason:
+            return reason
         watch.changed.clear()
-        watch.changed.wait(0.2)
+        watch.changed.wait(0.05)
     if progress is not None:
         progress(watch.tick, ticks)
     return ""
@@ -333,6 +341,11 @@ def _read_outcome(path: Path, world: Child, tick: int) -> RunOutcome:
         return RunOutcome(metrics["status"], metrics)
     except (OSError, json.JSONDecodeError, KeyError):
         reason = _death_message(world, f"at tick {tick} without writing metrics.json")
+    if (path / LOG_NAME).exists():  # every state up to the crash is in the tick log
+        from tether_world.recover import finish_from_log
+
+        finish_from_log(path, reason)
+        raise SimulationError(reason + f" The run directory was finished from {LOG_NAME}.")
     event = {"kind": "run_stop", "tick": tick, "status": "failed", "reason": reason}
     with (path / "events.jsonl").open("a", encoding="utf-8") as f:
         f.write(json.dumps(event, sort_keys=True) + "\n")

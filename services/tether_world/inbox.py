@@ -32,6 +32,7 @@ class CommandInbox:
         self._slots: dict[int, Command] = {}
         self._ignore: set[int] = set()
         self._dead: set[int] = set()  # agents whose liveliness token is gone
+        self._revived: set[int] = set()  # tokens back, waited for again from the next tick
         self._stop: str | None = None
         # (key, reason) -> count, since the last :meth:`take_drops`
         self._drops: Counter[tuple[str, str]] = Counter()
@@ -47,6 +48,8 @@ class CommandInbox:
             self._tick = tick
             self._slots = {}
             self._ignore = ignore or set()
+            self._dead -= self._revived
+            self._revived = set()
 
     def offer(self, key: str, payload: bytes) -> None:
         """Take one sample from the bus (any thread)."""
@@ -79,7 +82,12 @@ class CommandInbox:
         if idx is None:
             return
         with self._cond:
-            (self._dead.discard if alive else self._dead.add)(idx)
+            if alive:
+                # Back from the next tick on: it missed this tick's reading.
+                self._revived.add(idx)
+            else:
+                self._dead.add(idx)
+                self._revived.discard(idx)
             self._cond.notify_all()
 
     def dead(self) -> set[int]:

@@ -1,0 +1,108 @@
+"""Keeps a distributed run's agent processes going: injects the process faults of the
+scenario (kill_agent, stall_agent) and restarts agent processes that die.
+
+A dead agent process is restarted after a back-off (0.5, 1, 2 s), at most
+``MAX_RESTARTS`` times per process; past that the run stops with the reason.
+A restarted agent starts without its old state (for rendezvous, without its
+theta_d memory) and rejoins at the tick after its liveliness token is back
+(the world stops waiting for it as soon as its token goes). Every fault and
+restart is an event on the run's events key, which the world records.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from tether_orchestrator.starters import Child, Children
+from tether_schemas.faults import KillAgent, StallAgent
+
+if TYPE_CHECKING:
+    from tether_orchestrator.distributed import ServiceSpec
+    from tether_schemas.scenario import Scenario
+
+MAX_RESTARTS = 3
+BACKOFF_S = (0.5, 1.0, 2.0)
+Emit = Callable[[dict[str, Any]], None]
+
+
+class Supervisor:
+    """Called from the orchestrator's follow loop; returns a reason to stop, or None."""
+
+    def __init__(self, children: Children, specs: list[ServiceSpec], scenario: Scenario,
+                 emit: Emit) -> None:
+        self.children = children
+        self.specs = {s.name: s for s in specs if s.agents}
+        self.host_of = {a: s.name for s in specs for a in s.agents}
+        self.dt = scenario.time.dt
+        self.emit = emit
+        self.kills = sorted((f for f in scenario.faults if isinstance(f, KillAgent)),
+                            key=lambda f: f.at)
+        self.stalls = sorted((f for f in scenario.faults if isinstance(f, StallAgent)),
+                             key=lambda f: f.at)
+        self.resume: list[tuple[float, Child, str]] = []
+        self.pending: dict[str, float] = {}
+        self.restarts: Counter[str] = Counter()
+        self.handled: set[int] = set()
+
+    def poll(self, tick: int) -> str | None:
+        now = time.monotonic()
+        t = tick * self.dt
+        while self.kills and self.kills[0].at <= t:
+            kill = self.kills.pop(0)
+            self._signal(kill.agent, signal.SIGKILL, tick, {"fault": "kill_agent"})
+        while self.stalls and self.stalls[0].at <= t:
+            stall = self.stalls.pop(0)
+            child = self._signal(stall.agent, signal.SIGSTOP, tick, {"fault": "stall_agent",
+                                                                    "duration": stall.duration})
+            if child is not None:
+                self.resume.append((now + stall.duration, child, stall.agent))
+        for due, child, agent in [r for r in self.resume if r[0] <= now]:
+            self.resume.remove((due, child, agent))
+            if child.exited() is None:
+                os.kill(child.process.pid, signal.SIGCONT)
+            self.emit({"kind": "fault_end", "tick": tick, "t": t, "agent": agent,
+                       "fault": "stall_agent"})
+        return self._restart_dead(tick, now)
+
+    def _signal(self, agent: str, sig: int, tick: int, what: dict[str, Any]) -> Child | None:
+        child = self._current(self.host_of[agent])
+        if child is None or child.exited() is not None:
+            return None
+        os.kill(child.process.pid, sig)
+        self.emit({"kind": "fault_injected", "tick": tick, "t": tick * self.dt, "agent": agent,
+                   "process": child.name, **what})
+        return child
+
+    def _current(self, name: str) -> Child | None:
+        alive = [c for c in self.children.children if c.name == name]
+        return alive[-1] if alive else None
+
+    def _restart_dead(self, tick: int, now: float) -> str | None:
+        for child in self.children.dead():
+            if child.name not in self.specs or id(child) in self.handled:
+                continue
+            self.handled.add(id(child))
+            if self.restarts[child.name] >= MAX_RESTARTS:
+                return (f"The {child.name} process died at tick {tick} after "
+                        f"{MAX_RESTARTS} restarts (exit {child.exited()}); giving up.")
+            self.pending[child.name] = now + BACKOFF_S[self.restarts[child.name]]
+            self.emit({"kind": "agent_died", "tick": tick, "t": tick * self.dt,
+                       "process": child.name, "exit_code": child.exited(),
+                       "agents": list(self.specs[child.name].agents)})
+        for name, due in list(self.pending.items()):
+            if due <= now:
+                del self.pending[name]
+                self.restarts[name] += 1
+                self.children.spawn(name, self.specs[name].argv)
+                self.emit({"kind": "agent_restarted", "tick": tick, "t": tick * self.dt,
+                           "process": name, "attempt": self.restarts[name],
+                           "agents": list(self.specs[name].agents)})
+        return None
+
+    def counts(self) -> dict[str, int]:
+        return {"restarts": sum(self.restarts.values())}
