@@ -150,8 +150,10 @@ def test_process_faults_from_the_scenario(tmp_path: Path, fault: dict) -> None: 
     events = [json.loads(x) for x in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
     kinds = [e["kind"] for e in events]
     assert "fault_injected" in kinds
+    assert metrics["faults"][fault["kind"]] == 1
     if fault["kind"] == "kill_agent":
         assert "agent_restarted" in kinds
+        assert metrics["faults"]["agent_restarts"] == 1
     else:
         assert "fault_end" in kinds and metrics["missed_deadlines"] >= 1
 

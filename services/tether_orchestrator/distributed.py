@@ -143,6 +143,7 @@ def run_distributed(
         children.stop_all()
     outcome = _read_outcome(run.path, world, watch.tick)
     outcome.metrics["startup_s"] = startup
+    outcome.metrics.setdefault("faults", {}).update(_process_fault_counts(run.path))
     (run.path / "metrics.json").write_text(json.dumps(outcome.metrics, indent=2, sort_keys=True)
                                            + "\n", encoding="utf-8")
     return outcome
@@ -332,6 +333,20 @@ def _death_message(child: Child, when: str) -> str:
     how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited ({code})"
     tail = child.tail(3)
     return f"The {child.name} process {how} {when}." + (f" Its log ends:\n{tail}" if tail else "")
+
+
+def _process_fault_counts(path: Path) -> dict[str, int]:
+    """Kills, stalls, deaths and restarts, counted from the events the world recorded."""
+    counts: dict[str, int] = {}
+    with (path / "events.jsonl").open(encoding="utf-8") as f:
+        for line in f:
+            event = json.loads(line)
+            kind = event.get("kind")
+            key = {"fault_injected": str(event.get("fault")), "agent_died": "agent_deaths",
+                   "agent_restarted": "agent_restarts"}.get(kind or "")
+            if key:
+                counts[key] = counts.get(key, 0) + 1
+    return counts
 
 
 def _read_outcome(path: Path, world: Child, tick: int) -> RunOutcome:
