@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from proctools import kill_all, tether_processes, wait_until
+from runkit import assert_same_trajectory, tether
 from tether_bus.config import ZenohOptions
 from tether_core.errors import SimulationError
 from tether_orchestrator import distributed
@@ -48,21 +49,6 @@ def small(duration: float = 2.0, n: int = 4) -> dict:  # type: ignore[type-arg]
     doc["time"]["duration"] = duration
     doc["agents"] = doc["agents"][:n]
     return doc
-
-
-def tether(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "tether_cli.main", *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=ROOT)
-
-
-def assert_same_trajectory(run_dir: Path, doc: dict) -> None:  # type: ignore[type-arg]
-    sim, _ = run_inprocess(parse_scenario(doc))
-    reference = sim.trajectory()
-    got = np.load(run_dir / "trajectory.npz")
-    for key in ("t", "pose", "control"):
-        assert got[key].shape == reference[key].shape, key
-        assert got[key].tobytes() == reference[key].tobytes(), f"{key} differs"
-    assert list(got["agent_ids"]) == list(reference["agent_ids"])
 
 
 def test_full_small_run_from_the_command_line(tmp_path: Path) -> None:

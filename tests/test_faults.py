@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import copy
 import json
-import subprocess
-import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
+from runkit import assert_same_trajectory, run_document
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
 from tether_world.rundir import RunDirectory
@@ -74,18 +72,8 @@ def test_the_same_seed_gives_the_same_faults() -> None:
 @pytest.mark.parametrize("per_process", [1, 3])
 def test_distributed_faults_equal_inprocess(tmp_path: Path, per_process: int) -> None:
     doc = faulty()
-    path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump(doc))
-    out = tmp_path / "run"
-    result = subprocess.run(
-        [sys.executable, "-m", "tether_cli.main", "run", str(path), "--out", str(out), "-q",
-         "--agents-per-process", str(per_process)],
-        capture_output=True, text=True, timeout=180, cwd=ROOT)
-    assert result.returncode == 0, result.stderr
-    reference = run_inprocess(parse_scenario(doc))[0].trajectory()
-    got = np.load(out / "trajectory.npz")
-    for key in ("pose", "control", "phi"):
-        assert got[key].tobytes() == reference[key].tobytes(), key
+    out = run_document(doc, tmp_path, "--agents-per-process", str(per_process), timeout=180)
+    assert_same_trajectory(out, doc)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["missed_deadlines"] == 0  # lost commands are known, never waited for
     assert metrics["wall_time_s"] < 30

@@ -2,12 +2,12 @@
 
 Each message has a ``kind``; :data:`Message` is the union discriminated by it.
 Receivers validate at the edge with :func:`tether_bus.codec.decode`; senders
-build the plain dicts directly (``to_wire``), which these models describe.
+build the plain dicts directly (tether_bus.codec), which these models describe.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -84,6 +84,3 @@ class ControlMsg(BaseModel):
 
 Message = Annotated[SensorMsg | CommandMsg | StateMsg | ControlMsg, Field(discriminator="kind")]
 
-
-def to_wire(model: BaseModel) -> dict[str, Any]:
-    return model.model_dump(mode="python")

@@ -30,21 +30,19 @@ _POLL_S = 0.2
 
 
 class HostedAgent:
-    """One agent: its controller, its command publisher, and what it dropped."""
+    """One agent: its controller and its command publisher."""
 
     def __init__(self, ident: str, controller: Controller, publisher: Any) -> None:
         self.ident = ident
         self.controller = controller
         self.publisher = publisher
-        self.dropped = 0
 
     def on_sensor(self, sample: Any) -> None:
         """A reading on our own sensor key (zenoh's thread): answer it."""
         try:
             reading = reading_from(decode(sample.payload.to_bytes(), SensorMsg))
         except WireError:
-            self.dropped += 1  # garbage on our own sensor key: ignore it, keep going
-            return
+            return  # garbage on our own sensor key: ignore it, keep going
         self.publisher.put(pack(command_message(self.controller.step(reading))))
 
 

@@ -14,11 +14,6 @@ def run_prefix(run: str) -> str:
     return f"{ROOT}/{run}"
 
 
-def everything(run: str) -> str:
-    """Every key of one run."""
-    return f"{run_prefix(run)}/**"
-
-
 def sensor(run: str, agent: str) -> str:
     """world -> agent: the agent's own reading."""
     return f"{run_prefix(run)}/agents/{agent}/sensor"

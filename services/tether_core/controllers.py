@@ -32,8 +32,6 @@ class Controller(Protocol):
 
     def step(self, reading: SensorReading) -> Command: ...
 
-    def reset(self) -> None: ...
-
 
 class FormationController:
     """Stateless: u_i = -K grad phi_i of the current reading."""
@@ -44,9 +42,6 @@ class FormationController:
     def step(self, reading: SensorReading) -> Command:
         control, phi = formation_control(reading, self.params)
         return Command(reading.tick, control, phi)
-
-    def reset(self) -> None:
-        """Nothing to forget."""
 
 
 class RendezvousController:
@@ -59,10 +54,6 @@ class RendezvousController:
     def step(self, reading: SensorReading) -> Command:
         control, phi, self.memory = rendezvous_control(reading, self.params, self.memory)
         return Command(reading.tick, control, phi)
-
-    def reset(self) -> None:
-        """Forget theta_d, as a restarted robot would."""
-        self.memory = None
 
 
 def formation_params(scenario: Scenario, agent_id: str) -> FormationParams:

@@ -33,7 +33,3 @@ def norms(v: FloatArray) -> FloatArray:
     """
     return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
 
-
-def norm2(x: float, y: float) -> float:
-    """Scalar twin of :func:`norms` (same operations, same rounding)."""
-    return math.sqrt(x * x + y * y)

@@ -83,8 +83,7 @@ def run_inprocess(
     metrics["faults"] = plan.counts
     emit({"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status})
     if run is not None:
-        run.write_arrays(sim.trajectory(), sim.series.arrays() | {"t": sim.trajectory()["t"]})
-        run.write_metrics(metrics)
+        run.write_results(sim, metrics)
         run.close()
     return sim, RunOutcome(status, metrics)
 

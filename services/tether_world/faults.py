@@ -55,10 +55,6 @@ class FaultPlan:
         self._active: set[int] = set()
         self.counts: dict[str, int] = {}
 
-    @property
-    def inert(self) -> bool:
-        return not self.faults and self.noise.range_std == 0 and self.noise.bearing_std == 0
-
     def at(self, tick: int) -> TickFaults:
         """The faults of tick ``tick``; call once per tick, in order."""
         out = TickFaults()

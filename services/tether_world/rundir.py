@@ -103,6 +103,12 @@ class RunDirectory:
             self._log.close(remove=True)
             self._log = None
 
+    def write_results(self, sim: Simulation, metrics: dict[str, Any]) -> None:
+        """The run's arrays (trajectory.npz, metrics.npz) and metrics.json."""
+        trajectory = sim.trajectory()
+        self.write_arrays(trajectory, sim.series.arrays() | {"t": trajectory["t"]})
+        self.write_metrics(metrics)
+
     def write_metrics(self, metrics: dict[str, Any]) -> None:
         text = json.dumps(_jsonable(metrics), indent=2, sort_keys=True)
         (self.path / "metrics.json").write_text(text + "\n", encoding="utf-8")

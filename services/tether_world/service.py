@@ -52,7 +52,6 @@ class World:
 
     def __init__(self, session: Any, scenario: Scenario, run_id: str, run: RunDirectory) -> None:
 
-        self.session = session
         self.scenario = scenario
         self.run_id = run_id
         self.run = run
@@ -60,7 +59,6 @@ class World:
         self.inbox = CommandInbox(run_id, self.sim.agent_ids)
         self.plan = FaultPlan(scenario)
         self.tick_faults = TickFaults()
-        self.started = False
         self.missed = 0
         self.last = np.zeros((self.sim.n, 2))  # the "hold" policy's memory
         self.sensor_pubs = [fast_publisher(session, keys.sensor(run_id, a))
@@ -260,8 +258,7 @@ def _finish(world: World, status: str, reason: str, wall: float) -> RunOutcome:
     # report the run without reading the world's run directory.
     stop = {"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status, "reason": reason,
             "metrics": metrics}
-    world.run.write_arrays(sim.trajectory(), sim.series.arrays() | {"t": sim.trajectory()["t"]})
-    world.run.write_metrics(metrics)
+    world.run.write_results(sim, metrics)
     world.emit(stop)
     world.run.close()
     return RunOutcome(status, metrics)

@@ -78,7 +78,7 @@ class Simulation:
         self.watched = self._watched_edges()
         self.edge_up = np.ones(len(self.watched), dtype=bool)
         self.broken_ever = np.zeros(len(self.watched), dtype=bool)
-        self._measure()
+        self.measure()
 
     @property
     def n(self) -> int:
@@ -123,9 +123,6 @@ class Simulation:
         self.tick += 1
         self._pairs = self.sensor.neighbor_pairs(self.pose[:, :2])
 
-    def measure(self) -> list[Event]:
-        """Metrics and edge events of the current state (once per state)."""
-        return self._measure()
 
     def _watched_edges(self) -> np.ndarray:
         """Formation edges, or for rendezvous the proximity edges at the start (i < j)."""
@@ -135,7 +132,8 @@ class Simulation:
         upper = pi < pj
         return np.stack([pi[upper], pj[upper]], axis=1).reshape(-1, 2)
 
-    def _measure(self) -> list[Event]:
+    def measure(self) -> list[Event]:
+        """Metrics and edge events of the current state (once per state)."""
         pos = self.pose[:, :2]
         pi, pj = self._pairs
         w = self.watched
