@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import uuid
 
 from hypothesis import HealthCheck, settings
 
@@ -14,3 +15,6 @@ settings.register_profile(
     "ci", max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 settings.load_profile("ci" if os.environ.get("CI") else "default")
+
+# Marks every process this suite starts (see tests/proctools.py).
+os.environ.setdefault("TETHER_TEST_SUITE", uuid.uuid4().hex)

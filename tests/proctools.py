@@ -9,9 +9,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+# Every process a test suite starts inherits this marker (conftest.py sets it), so the
+# orphan checks see only their own suite's processes, never a concurrent suite's.
+SUITE_MARKER = "TETHER_TEST_SUITE"
+
 
 def tether_processes() -> dict[int, str]:
-    """pid -> command line of every running `python -m tether_cli.main` process."""
+    """pid -> command line of every running `tether_cli.main` process of this test suite."""
+    marker = f"{SUITE_MARKER}={os.environ.get(SUITE_MARKER, '')}".encode()
     out = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -19,9 +24,10 @@ def tether_processes() -> dict[int, str]:
         try:
             cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
             stat = (entry / "stat").read_text()
+            ours = marker in (entry / "environ").read_bytes().split(b"\0")
         except OSError:
             continue
-        if "tether_cli.main" in cmd and ") Z " not in stat:  # zombies are gone already
+        if "tether_cli.main" in cmd and ours and ") Z " not in stat:  # zombies are gone
             out[int(entry.name)] = cmd
     return out
 

@@ -29,6 +29,25 @@ def all_commands(run: str) -> str:
     return f"{run_prefix(run)}/agents/*/command"
 
 
+def host_sensor(run: str, host: str) -> str:
+    """world -> agent host (``--wire per-host``): each of the host's agents' own readings."""
+    return f"{run_prefix(run)}/hosts/{host}/sensor"
+
+
+def host_command(run: str, host: str) -> str:
+    """agent host -> world (``--wire per-host``): one command per agent of the host."""
+    return f"{run_prefix(run)}/hosts/{host}/command"
+
+
+def all_host_commands(run: str) -> str:
+    return f"{run_prefix(run)}/hosts/*/command"
+
+
+def host_of(run: str, key: str, leaf: str) -> str | None:
+    """The host id in ``tether/{run}/hosts/{id}/{leaf}``, or None if the key is not one."""
+    return _ident(f"{run_prefix(run)}/hosts/", key, f"/{leaf}")
+
+
 def state(run: str) -> str:
     """world -> anyone: every pose and applied command, once per tick."""
     return f"{run_prefix(run)}/world/state"
@@ -37,6 +56,11 @@ def state(run: str) -> str:
 def events(run: str) -> str:
     """world, orchestrator -> anyone: faults, missed deadlines, edge breaks, start and stop."""
     return f"{run_prefix(run)}/world/events"
+
+
+def history(run: str) -> str:
+    """world queryable: past states and events, for a recorder that (re)joins late."""
+    return f"{run_prefix(run)}/world/history"
 
 
 def control(run: str) -> str:
@@ -57,8 +81,10 @@ def alive_all(run: str) -> str:
 
 def agent_of(run: str, key: str, leaf: str) -> str | None:
     """The agent id in ``tether/{run}/agents/{id}/{leaf}``, or None if the key is not one."""
-    head = f"{run_prefix(run)}/agents/"
-    tail = f"/{leaf}"
+    return _ident(f"{run_prefix(run)}/agents/", key, f"/{leaf}")
+
+
+def _ident(head: str, key: str, tail: str) -> str | None:
     if not (key.startswith(head) and key.endswith(tail)):
         return None
     ident = key[len(head) : -len(tail)]
