@@ -247,7 +247,9 @@ def _check_starts(s: Scenario, index: dict[str, int], add: Add) -> None:
                                 f"desired edge {a_id}-{b_id} is {d:.4g} m long at the given "
                                 f"starts, expected shorter than world.sensing_radius {rc:g} m: "
                                 "the paper assumes the initial graph contains the desired graph"))
-    elif len(pos) == len(s.agents) and all(aid in pos for aid in s.task.informed):
+    elif (len(pos) == len(s.agents) and all(aid in pos for aid in s.task.informed)
+          # a start outside is reported above; one at 1e308 m would overflow the k-d tree
+          and all(math.hypot(*p) < w.workspace_radius for p in pos.values())):
         _check_rooted(s, s.task, index, add)
 
 

@@ -27,6 +27,13 @@ MAX_OBSTACLES = 10_000
 MAX_AGENTS = 10_000
 MAX_TICK_AGENTS = 50_000_000  # ticks * agents: bounds the trajectory held in memory
 MAX_PLACEMENT_ATTEMPTS = 100_000
+# Bounds on sizes and parameters far beyond any sensible scenario, below which the
+# float64 arithmetic of placement, the checks and the control laws cannot overflow
+# (a workspace of 1e308 m, or alpha = 1e-308, would crash a run after it started).
+MAX_LENGTH = 1e6  # m
+ALPHA_RANGE = (0.1, 10.0)
+MAX_GAIN = 1e6
+MIN_REALTIME = 1e-3
 
 # An agent id becomes one chunk of a Zenoh key expression (tether/{run}/agents/{id}/...),
 # so it must not contain '/', or the wildcard/verbatim characters '*', '$', '?', '#'.
@@ -56,6 +63,14 @@ class TimeConfig(BaseModel):
         description="Pace ticks at this multiple of wall-clock speed; 0 runs as fast as possible.",
     )
 
+    @field_validator("realtime")
+    @classmethod
+    def _not_absurdly_slow(cls, realtime: float) -> float:
+        if 0 < realtime < MIN_REALTIME:
+            raise ValueError(f"{realtime!r} is not 0 (as fast as possible) and below "
+                             f"{MIN_REALTIME:g}, the slowest pace allowed")
+        return realtime
+
     @field_validator("duration")
     @classmethod
     def _whole_number_of_steps(cls, duration: float, info: ValidationInfo) -> float:
@@ -63,6 +78,11 @@ class TimeConfig(BaseModel):
         if dt is None:  # dt itself was invalid; that error is reported on its own
             return duration
         steps = duration / dt
+        if steps > 2 * MAX_TICKS:  # and round() cannot take an infinite 1e308 / 1e-10
+            raise ValueError(
+                f"duration {duration!r} at dt {dt!r} is {steps:.6g} steps; at most {MAX_TICKS} "
+                "are allowed; shorten the duration or enlarge dt"
+            )
         ticks = round(steps)
         if ticks < 1:
             raise ValueError(f"duration {duration!r} is shorter than one step of dt {dt!r}")
@@ -90,10 +110,12 @@ class WorldConfig(BaseModel):
     model_config = _CONFIG
 
     workspace_radius: Num = Field(
-        gt=0, description="Radius in m of the workspace disk at the origin (R, or R_w)."
+        gt=0, le=MAX_LENGTH,
+        description="Radius in m of the workspace disk at the origin (R, or R_w).",
     )
     sensing_radius: Num = Field(
-        gt=0, description="Sensing and communication radius in m (R_c = R_s, or R)."
+        gt=0, le=MAX_LENGTH,
+        description="Sensing and communication radius in m (R_c = R_s, or R).",
     )
     obstacles: list[Point] = Field(
         default_factory=list,
@@ -108,8 +130,10 @@ class FormationTask(BaseModel):
     model_config = _CONFIG
 
     kind: Literal["formation"] = Field(description="Task kind.")
-    alpha: Num = Field(1.5, gt=0, description="Tuning exponent alpha of phi_i (> 0).")
-    gain: Num = Field(1.0, gt=0, description="Control gain K in u_i = -K grad phi_i (> 0).")
+    alpha: Num = Field(1.5, ge=ALPHA_RANGE[0], le=ALPHA_RANGE[1],
+                       description="Tuning exponent alpha of phi_i (0.1 to 10).")
+    gain: Num = Field(1.0, gt=0, le=MAX_GAIN,
+                      description="Control gain K in u_i = -K grad phi_i (> 0).")
     collision_buffer: Num = Field(
         0.4, gt=0, description="delta_1 in m: collision zone around agents, obstacles, boundary."
     )
@@ -141,10 +165,12 @@ class RendezvousTask(BaseModel):
     informed: list[str] = Field(
         min_length=1, description="Ids of the informed robots V_L, which know the goal."
     )
-    alpha: Num = Field(1.2, gt=0, description="Tuning exponent alpha (> 0).")
-    epsilon: Num = Field(0.05, gt=0, description="epsilon_nh of the dipolar factor H_d (> 0).")
-    gain_linear: Num = Field(1.0, gt=0, description="Linear-speed gain k_v (> 0).")
-    gain_angular: Num = Field(2.0, gt=0, description="Turn-rate gain k_w (> 0).")
+    alpha: Num = Field(1.2, ge=ALPHA_RANGE[0], le=ALPHA_RANGE[1],
+                       description="Tuning exponent alpha (0.1 to 10).")
+    epsilon: Num = Field(0.05, gt=0, le=MAX_GAIN,
+                         description="epsilon_nh of the dipolar factor H_d (> 0).")
+    gain_linear: Num = Field(1.0, gt=0, le=MAX_GAIN, description="Linear-speed gain k_v (> 0).")
+    gain_angular: Num = Field(2.0, gt=0, le=MAX_GAIN, description="Turn-rate gain k_w (> 0).")
     collision_buffer: Num = Field(
         0.4, gt=0, description="delta_1 in m: collision zone at the workspace boundary."
     )
@@ -195,7 +221,7 @@ class RandomPlacement(BaseModel):
 
     kind: Literal["random"] = Field(description="Placement kind.")
     center: Point = Field((0.0, 0.0), description="Centre [x, y] in m of the placement disk.")
-    radius: Num = Field(gt=0, description="Radius in m of the placement disk (> 0).")
+    radius: Num = Field(gt=0, le=MAX_LENGTH, description="Radius in m of the placement disk (> 0).")
     max_attempts: int = Field(
         1000,
         ge=1,

@@ -55,6 +55,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="no Rerun recording (by default the recorder service writes DIR/recording.rrd; "
              "in-process runs get theirs from the run's data after the run)",
     )
+    parser.add_argument(
+        "--secure", action="store_true",
+        help="start a router for the run that authenticates every process (user and password "
+             "made for the run) and enforces access rules: each agent may publish only its own "
+             "command and read only its own sensor (not with --inprocess, --attach or the "
+             "zenoh flags)",
+    )
     add_viewer_arguments(parser)
     add_zenoh_arguments(parser)
 
@@ -72,7 +79,8 @@ def default_out(name: str) -> Path:
 
 def _say(console: Console, text: str) -> None:
     for line in text.splitlines():
-        console.print(line, markup=False, highlight=False)
+        # One line per problem, as written: no wrapping at 80 columns, no ":smile:" emoji.
+        console.print(line, markup=False, highlight=False, emoji=False, soft_wrap=True)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -80,6 +88,11 @@ def main(args: argparse.Namespace) -> int:
     from tether_schemas.loading import load_scenario
 
     err = Console(stderr=True)
+    if args.secure:
+        problem = _secure_problem(args)
+        if problem:
+            _say(err, problem)
+            return EXIT_BAD_INPUT
     if args.attach or args.run or args.expect_recorder:
         return _attach_main(args, err)
     if args.agents_per_process < 1:
@@ -144,7 +157,21 @@ def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # typ
         progress=progress,
         recorder=viewer,
         say=say,
+        secure=args.secure,
     )
+
+
+def _secure_problem(args: argparse.Namespace) -> str:
+    """Why --secure cannot go with the other flags, or ''."""
+    if args.inprocess:
+        return "--secure: an in-process run has no bus to secure; drop --inprocess"
+    if args.attach or args.run or args.expect_recorder:
+        return ("--secure: attached services were started elsewhere, with their own zenoh "
+                "configuration; drop --attach (secure those with `tether router -c` rules)")
+    if args.mode or args.connect or args.listen or args.config:
+        return ("--secure: the run starts its own router and makes every session's "
+                "configuration; drop -m/-e/-l/-c")
+    return ""
 
 
 def _record_inprocess(run: RunDirectory, viewer: ViewerOptions, say) -> None:  # type: ignore[no-untyped-def]
