@@ -1,5 +1,6 @@
 """Keeps a distributed run's agent processes going: injects the process faults of the
-scenario (kill_agent, stall_agent) and restarts agent processes that die.
+scenario (kill_agent, stall_agent) and restarts agent processes that die; restarts the
+recorder too.
 
 A dead agent process is restarted after a back-off (0.5, 1, 2 s), at most
 ``MAX_RESTARTS`` times per process; past that the run stops with the reason.
@@ -7,10 +8,17 @@ A restarted agent starts without its old state (for rendezvous, without its
 theta_d memory) and rejoins at the tick after its liveliness token is back
 (the world stops waiting for it as soon as its token goes). Every fault and
 restart is an event on the run's events key, which the world records.
+
+A recorder that dies (any exit but 0, done, or 2, bad input) is restarted with
+the same back-off and bound, never a reason to stop: the world does not wait
+for it, and the restarted recorder writes the whole recording again from the
+world's history (tether_recorder.catchup). Events ``recorder_died`` and
+``recorder_restarted``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import time
@@ -26,6 +34,8 @@ if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
 
 MAX_RESTARTS = 3
+RECORDER = "recorder"  # the recorder's process name (tether_orchestrator.distributed)
+EXIT_BAD_INPUT = 2  # a recorder that exits so would do it again
 BACKOFF_S = (0.5, 1.0, 2.0)
 Emit = Callable[[dict[str, Any]], None]
 
@@ -39,7 +49,8 @@ class Supervisor:
         self.specs = {s.name: s for s in specs if s.agents}
         self.host_of = {a: s.name for s in specs for a in s.agents}
         self.dt = scenario.time.dt
-        self.emit = emit
+        # Stamped when we act, not when the world records it: fault timings start here.
+        self.emit: Emit = lambda event: emit({"wall": time.time(), **event})
         self.kills = sorted((f for f in scenario.faults if isinstance(f, KillAgent)),
                             key=lambda f: f.at)
         self.stalls = sorted((f for f in scenario.faults if isinstance(f, StallAgent)),
@@ -48,6 +59,9 @@ class Supervisor:
         self.pending: dict[str, float] = {}
         self.restarts: Counter[str] = Counter()
         self.handled: set[int] = set()
+        self.recorder = next((s for s in specs if s.name == RECORDER), None)
+        self.recorder_due: float | None = None
+        self.recorder_restarts = 0
 
     def poll(self, tick: int) -> str | None:
         now = time.monotonic()
@@ -67,7 +81,33 @@ class Supervisor:
                 os.kill(child.process.pid, signal.SIGCONT)
             self.emit({"kind": "fault_end", "tick": tick, "t": t, "agent": agent,
                        "fault": "stall_agent"})
+        self._keep_recorder(tick, now)
         return self._restart_dead(tick, now)
+
+    def _keep_recorder(self, tick: int, now: float) -> None:
+        spec = self.recorder
+        child = None if spec is None else self._current(spec.name)
+        if spec is None or child is None:
+            return
+        code = child.exited()
+        if code not in (None, 0, EXIT_BAD_INPUT) and id(child) not in self.handled:
+            self.handled.add(id(child))
+            restart = self.recorder_restarts < MAX_RESTARTS
+            if restart:
+                self.recorder_due = now + BACKOFF_S[self.recorder_restarts]
+            self.emit({"kind": "recorder_died", "tick": tick, "t": tick * self.dt,
+                       "process": spec.name, "exit_code": code, "restart": restart})
+        if self.recorder_due is not None and self.recorder_due <= now:
+            self.recorder_due = None
+            self.recorder_restarts += 1
+            self.children.spawn(spec.name, spec.argv)
+            self.emit({"kind": "recorder_restarted", "tick": tick, "t": tick * self.dt,
+                       "process": spec.name, "attempt": self.recorder_restarts})
+
+    def after_run(self, tick: int) -> None:
+        """The world has finished: a recorder that died, or waits for its restart, starts at
+        once (it records the finished run directory; the world records no more events)."""
+        self._keep_recorder(tick, math.inf)
 
     def _signal(self, agent: str, sig: int, tick: int, what: dict[str, Any]) -> Child | None:
         child = self._current(self.host_of[agent])

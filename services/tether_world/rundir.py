@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -77,9 +78,16 @@ class RunDirectory:
         (self.path / "scenario.json").write_text(text + "\n", encoding="utf-8")
 
     def event(self, event: dict[str, Any]) -> None:
-        """Append one event line and flush it to the OS, so a crash cannot lose it."""
+        """Append one event line and flush it to the OS, so a crash cannot lose it.
+
+        Each line gets ``wall``, the Unix time it was recorded, unless its sender
+        stamped its own (the supervisor does, at the moment it acts): the wall-clock
+        timings of faults (bench/faults.py) are read from it. The world's events on
+        the bus and the run's arrays carry no wall-clock time: they stay comparable.
+        """
         assert self._events is not None, "the run directory is closed"
-        self._events.write(json.dumps(_jsonable(event), sort_keys=True) + "\n")
+        line = {"wall": time.time(), **event}
+        self._events.write(json.dumps(_jsonable(line), sort_keys=True) + "\n")
         self._events.flush()
 
     def log_state(self, sim: Simulation) -> None:
