@@ -7,10 +7,15 @@ which stands in for all agent processes) builds one controller per agent with
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
+import numpy as np
+
+from tether_core.batch import BatchReading
 from tether_core.formation import FormationParams, formation_control
+from tether_core.formation_batch import FormationBatch
 from tether_core.rendezvous import HeadingMemory, RendezvousParams, rendezvous_control
 from tether_core.sensing import SensorReading
 
@@ -58,15 +63,31 @@ class RendezvousController:
 
 def formation_params(scenario: Scenario, agent_id: str) -> FormationParams:
     """Agent ``agent_id``'s offsets c_ij = shape[i] - shape[j] over its desired edges."""
+    return all_formation_params(scenario, [agent_id])[0]
+
+
+def all_formation_params(scenario: Scenario, agent_ids: Sequence[str]) -> list[FormationParams]:
+    """:func:`formation_params` of several agents, with one pass over the edges."""
+    task = scenario.task
+    assert task.kind == "formation"
+    wanted = set(agent_ids)
+    near: dict[str, list[str]] = {a: [] for a in agent_ids}
+    for a, b in task.edges:
+        if a in wanted:
+            near[a].append(b)
+        if b in wanted:
+            near[b].append(a)
+    return [_formation_params(scenario, a, near[a]) for a in agent_ids]
+
+
+def _formation_params(scenario: Scenario, agent_id: str, others: list[str]) -> FormationParams:
     task = scenario.task
     assert task.kind == "formation"
     me = task.shape[agent_id]
     offsets: dict[str, tuple[float, float]] = {}
-    for a, b in task.edges:
-        other = b if a == agent_id else a if b == agent_id else None
-        if other is not None:
-            there = task.shape[other]
-            offsets[other] = (me[0] - there[0], me[1] - there[1])
+    for other in others:
+        there = task.shape[other]
+        offsets[other] = (me[0] - there[0], me[1] - there[1])
     return FormationParams(
         offsets=offsets,
         alpha=task.alpha,
@@ -99,6 +120,53 @@ def rendezvous_params(scenario: Scenario, agent_id: str) -> RendezvousParams:
 
 def make_controller(scenario: Scenario, agent_id: str) -> Controller:
     """The controller agent ``agent_id`` runs for ``scenario``'s task."""
+    return make_controllers(scenario, [agent_id])[0]
+
+
+def make_controllers(scenario: Scenario, agent_ids: Sequence[str]) -> list[Controller]:
+    """:func:`make_controller` for several agents (one pass over the formation's edges)."""
     if scenario.task.kind == "formation":
-        return FormationController(formation_params(scenario, agent_id))
-    return RendezvousController(rendezvous_params(scenario, agent_id))
+        return [FormationController(p) for p in all_formation_params(scenario, agent_ids)]
+    return [RendezvousController(rendezvous_params(scenario, a)) for a in agent_ids]
+
+
+class BatchController(Protocol):
+    """Several agents' controllers at once: a batch of their readings in, their commands
+    out as (controls (n, 2), phi (n,)), row r for agent ``batch.agents[r]``."""
+
+    def step(self, batch: BatchReading) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class FormationBatchController:
+    """The formation law vectorised over the agents (bit for bit the scalar law)."""
+
+    def __init__(self, law: FormationBatch) -> None:
+        self.law = law
+
+    def step(self, batch: BatchReading) -> tuple[np.ndarray, np.ndarray]:
+        return self.law.control(batch)
+
+
+class EachAgent:
+    """Any controllers, one agent after the other, on their own readings."""
+
+    def __init__(self, scenario: Scenario, controllers: dict[int, Controller]) -> None:
+        self.agent_ids = scenario.agent_ids
+        self.controllers = controllers
+
+    def step(self, batch: BatchReading) -> tuple[np.ndarray, np.ndarray]:
+        commands = [self.controllers[k].step(r) for k, r in
+                    zip(batch.agents.tolist(), batch.readings(self.agent_ids), strict=True)]
+        control = np.array([c.control for c in commands], dtype=np.float64).reshape(-1, 2)
+        return control, np.array([c.phi for c in commands], dtype=np.float64)
+
+
+def make_batch_controller(scenario: Scenario, agents: Sequence[int],
+                          controllers: Sequence[Controller]) -> BatchController:
+    """The batch controller of the agents ``agents`` (scenario indices), whose own
+    controllers are ``controllers`` (rendezvous keeps its state in them)."""
+    if scenario.task.kind == "formation":
+        index = {a: k for k, a in enumerate(scenario.agent_ids)}
+        params = [c.params for c in controllers if isinstance(c, FormationController)]
+        return FormationBatchController(FormationBatch.build(params, agents, index))
+    return EachAgent(scenario, dict(zip(agents, controllers, strict=True)))

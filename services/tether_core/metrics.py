@@ -35,17 +35,22 @@ def fiedler_value(n: int, pi: np.ndarray, pj: np.ndarray) -> float:
         return float(np.linalg.eigvalsh(lap)[1])
     if not is_connected(n, pi, pj):
         return 0.0  # exact: lambda_2 = 0 iff the graph is disconnected
-    from scipy.sparse import diags
-    from scipy.sparse.linalg import eigsh
+    from scipy.sparse import diags, identity
+    from scipy.sparse.linalg import LinearOperator, eigsh, splu
 
     adj = coo_matrix((np.ones(len(pi)), (pi, pj)), shape=(n, n)).tocsc()
     lap = diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
-    # The two eigenvalues nearest a small negative shift are 0 and lambda_2; a fixed
-    # start vector keeps the iteration (and so the last bits) reproducible.
-    start = np.linspace(1.0, 2.0, n)
-    values = eigsh(lap.tocsc(), k=2, sigma=-1e-3, which="LM", v0=start,
+    # Shift-invert about -s: the two largest eigenvalues of (L + sI)^-1 are 1/s (the
+    # constant vector) and 1/(lambda_2 + s). A symmetric minimum-degree ordering makes
+    # the factorisation ~2x cheaper than SuperLU's default; a fixed start vector keeps
+    # the iteration (and so the last bits) reproducible.
+    shift = 1e-3
+    lu = splu((lap + shift * identity(n)).tocsc(), permc_spec="MMD_AT_PLUS_A",
+              options={"SymmetricMode": True})
+    inverse = LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+    values = eigsh(inverse, k=2, which="LM", v0=np.linspace(1.0, 2.0, n),
                    return_eigenvectors=False)
-    return float(np.sort(values)[1])
+    return float(np.sort(1.0 / values)[1] - shift)
 
 
 def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:

@@ -18,11 +18,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tether_core.geometry import FloatArray, norms, wrap_angles
+
+if TYPE_CHECKING:
+    from tether_core.batch import BatchReading
 
 # Up to this many agents (or agent-obstacle pairs / 64) all pairs are cheaper than a tree.
 DENSE_MAX = 256
@@ -91,10 +94,10 @@ class SensorModel:
     def neighbor_pairs(self, positions: FloatArray) -> Pairs:
         """Directed pairs (i, j), i != j, with |p_j - p_i| <= R_s, sorted by i then j."""
         i, j = close_pairs(positions, self.sensing_radius)
-        a = np.concatenate([i, j])
-        b = np.concatenate([j, i])
-        order = np.lexsort((b, a))
-        return a[order], b[order]
+        n = len(positions)
+        # One sort of i * n + j (unique keys) orders the pairs as a lexsort would, faster.
+        key = np.sort(np.concatenate([i * n + j, j * n + i]))
+        return key // n, key % n
 
     def read(self, tick: int, t: float, pose: FloatArray, pairs: Pairs | None = None,
              ) -> list[SensorReading]:
@@ -102,32 +105,31 @@ class SensorModel:
 
         ``pairs`` may pass in :meth:`neighbor_pairs` of the same state, computed once.
         """
+        return self.read_batch(tick, t, pose, pairs).readings(self.agent_ids)
+
+    def read_batch(self, tick: int, t: float, pose: FloatArray, pairs: Pairs | None = None,
+                   ) -> BatchReading:
+        """The same readings as :meth:`read`, as one batch of flat arrays."""
+        from tether_core.batch import BatchReading  # it builds on SensorReading, defined here
+
         positions = np.ascontiguousarray(pose[:, :2])
         n = len(positions)
         pi, pj = self.neighbor_pairs(positions) if pairs is None else pairs
-        starts = np.searchsorted(pi, np.arange(n + 1)).tolist()
-        rel = (positions[pj] - positions[pi]).tolist()
-        heading = wrap_angles(pose[pj, 2] - pose[pi, 2]).tolist()
-        ids = [self.agent_ids[j] for j in pj.tolist()]
-        boundary = self._boundary_vectors(positions).tolist()
-        obstacles = self._obstacles_near(positions)
-        own = pose[:, 2].tolist()
-        where = positions.tolist()
-        readings = []
-        for a in range(n):
-            lo, hi = starts[a], starts[a + 1]
-            readings.append(SensorReading(
-                tick=tick,
-                t=t,
-                neighbor_ids=tuple(ids[lo:hi]),
-                neighbor_rel=rel[lo:hi],
-                neighbor_heading=heading[lo:hi],
-                obstacle_rel=obstacles[a],
-                boundary=boundary[a],
-                heading=own[a],
-                position=where[a] if self.informed[a] else None,
-            ))
-        return readings
+        agent, k = self._obstacle_pairs(positions)
+        everyone = np.arange(n + 1)
+        informed = np.array(self.informed, dtype=bool)
+        return BatchReading(
+            tick=tick, t=t, agents=np.arange(n, dtype=np.intp),
+            starts=np.searchsorted(pi, everyone).astype(np.intp), neighbor=pj.astype(np.intp),
+            neighbor_rel=positions[pj] - positions[pi],
+            neighbor_heading=wrap_angles(pose[pj, 2] - pose[pi, 2]),
+            obstacle_starts=np.searchsorted(agent, everyone).astype(np.intp),
+            obstacle_rel=self.obstacles[k] - positions[agent],
+            boundary=self._boundary_vectors(positions),
+            heading=np.array(pose[:, 2], dtype=np.float64),
+            informed=informed,
+            position=np.where(informed[:, None], positions, 0.0),
+        )
 
     def _boundary_vectors(self, positions: FloatArray) -> FloatArray:
         """Nearest boundary point minus position; at the exact centre, +x by convention."""
@@ -138,25 +140,21 @@ class SensorModel:
         out[centre] = (self.workspace_radius, 0.0)
         return out
 
-    def _obstacles_near(self, positions: FloatArray) -> list[list[list[float]]]:
-        out: list[list[list[float]]] = [[] for _ in range(len(positions))]
+    def _obstacle_pairs(self, positions: FloatArray) -> Pairs:
+        """(agent, obstacle) pairs within R_s, sorted by agent then obstacle."""
         if len(self.obstacles) == 0:
-            return out
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
         if self._obstacle_tree is None:
             rel = self.obstacles[None, :, :] - positions[:, None, :]
             d = np.sqrt(rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1])
             agent, k = np.nonzero(d <= self.sensing_radius)
-        else:
-            lists = self._obstacle_tree.query_ball_point(
-                positions, self.sensing_radius * (1.0 + _TREE_SLACK))
-            agent = np.repeat(np.arange(len(positions)), [len(x) for x in lists])
-            k = np.array(sorted_concat(lists), dtype=np.intp)
-            keep = norms(self.obstacles[k] - positions[agent]) <= self.sensing_radius
-            agent, k = agent[keep], k[keep]
-        rel_kept = (self.obstacles[k] - positions[agent]).tolist()
-        for a, r in zip(agent.tolist(), rel_kept, strict=True):
-            out[a].append(r)
-        return out
+            return agent.astype(np.intp), k.astype(np.intp)
+        lists = self._obstacle_tree.query_ball_point(
+            positions, self.sensing_radius * (1.0 + _TREE_SLACK))
+        agent = np.repeat(np.arange(len(positions)), [len(x) for x in lists])
+        k = np.array(sorted_concat(lists), dtype=np.intp)
+        keep = norms(self.obstacles[k] - positions[agent]) <= self.sensing_radius
+        return agent[keep].astype(np.intp), k[keep]
 
 
 def sorted_concat(lists: Sequence[Sequence[int]]) -> list[int]:

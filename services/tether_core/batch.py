@@ -1,0 +1,136 @@
+"""Many agents' readings as flat arrays: what a host of agents (or the in-process runner)
+gets in one piece instead of one :class:`SensorReading` object per agent.
+
+Agent ``r`` of a batch owns the rows ``starts[r]:starts[r + 1]`` of the
+neighbour arrays and ``obstacle_starts[r]:obstacle_starts[r + 1]`` of the
+obstacle array, and row ``r`` of the per-agent arrays; a controller that
+works on a batch reads only its own agent's rows for that agent's answer, so
+each agent still sees only its own reading. Neighbours are named by their
+index in the scenario's agent order (the scenario fixes it for everyone).
+
+The floats are the ones a :class:`SensorReading` holds, bit for bit:
+:meth:`BatchReading.readings` and :func:`from_readings` convert both ways.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from tether_core.sensing import SensorReading
+
+IntArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class BatchReading:
+    """The readings of agents ``agents`` (scenario indices, ascending) at one tick."""
+
+    tick: int
+    t: float
+    agents: IntArray  # (n,) intp
+    starts: IntArray  # (n + 1,) intp, into the neighbour arrays
+    neighbor: IntArray  # (E,) intp: scenario index of each neighbour, ascending per agent
+    neighbor_rel: np.ndarray  # (E, 2): p_j - p_i
+    neighbor_heading: np.ndarray  # (E,)
+    obstacle_starts: IntArray  # (n + 1,)
+    obstacle_rel: np.ndarray  # (M, 2): p_k - p_i
+    boundary: np.ndarray  # (n, 2)
+    heading: np.ndarray  # (n,)
+    informed: np.ndarray  # (n,) bool
+    position: np.ndarray  # (n, 2): own position for informed agents, 0 for the others
+
+    @property
+    def n(self) -> int:
+        return len(self.agents)
+
+    def rows(self, lo: int, hi: int) -> BatchReading:
+        """Agents ``lo:hi`` of the batch (a host's contiguous share), re-based."""
+        s, o = self.starts, self.obstacle_starts
+        return BatchReading(
+            tick=self.tick, t=self.t, agents=self.agents[lo:hi],
+            starts=s[lo : hi + 1] - s[lo], neighbor=self.neighbor[s[lo] : s[hi]],
+            neighbor_rel=self.neighbor_rel[s[lo] : s[hi]],
+            neighbor_heading=self.neighbor_heading[s[lo] : s[hi]],
+            obstacle_starts=o[lo : hi + 1] - o[lo], obstacle_rel=self.obstacle_rel[o[lo] : o[hi]],
+            boundary=self.boundary[lo:hi], heading=self.heading[lo:hi],
+            informed=self.informed[lo:hi], position=self.position[lo:hi],
+        )
+
+    def without(self, cut: Sequence[int]) -> BatchReading:
+        """The batch less the rows ``cut`` (agents that get no reading this tick)."""
+        keep = np.setdiff1d(np.arange(self.n), np.asarray(cut, dtype=np.intp))
+        s, o = self.starts, self.obstacle_starts
+        e = _gather(s, keep)
+        m = _gather(o, keep)
+        return BatchReading(
+            tick=self.tick, t=self.t, agents=self.agents[keep],
+            starts=_starts(np.diff(s)[keep]), neighbor=self.neighbor[e],
+            neighbor_rel=self.neighbor_rel[e], neighbor_heading=self.neighbor_heading[e],
+            obstacle_starts=_starts(np.diff(o)[keep]), obstacle_rel=self.obstacle_rel[m],
+            boundary=self.boundary[keep], heading=self.heading[keep],
+            informed=self.informed[keep], position=self.position[keep],
+        )
+
+    def readings(self, agent_ids: Sequence[str]) -> list[SensorReading]:
+        """One :class:`SensorReading` per agent (``agent_ids``: the scenario's ids)."""
+        ids = [agent_ids[j] for j in self.neighbor.tolist()]
+        rel = self.neighbor_rel.tolist()
+        heading = self.neighbor_heading.tolist()
+        obstacles = self.obstacle_rel.tolist()
+        starts, ostarts = self.starts.tolist(), self.obstacle_starts.tolist()
+        boundary, own, where = self.boundary.tolist(), self.heading.tolist(), self.position.tolist()
+        informed = self.informed.tolist()
+        out = []
+        for r in range(self.n):
+            lo, hi, olo, ohi = starts[r], starts[r + 1], ostarts[r], ostarts[r + 1]
+            out.append(SensorReading(
+                tick=self.tick, t=self.t, neighbor_ids=tuple(ids[lo:hi]),
+                neighbor_rel=rel[lo:hi], neighbor_heading=heading[lo:hi],
+                obstacle_rel=obstacles[olo:ohi], boundary=boundary[r], heading=own[r],
+                position=where[r] if informed[r] else None,
+            ))
+        return out
+
+
+def from_readings(readings: Sequence[SensorReading], agents: Sequence[int],
+                  index: dict[str, int]) -> BatchReading:
+    """The batch of ``readings`` (agent ``agents[r]``'s is ``readings[r]``); ``index``
+    maps agent ids to scenario indices."""
+    counts = [len(r.neighbor_ids) for r in readings]
+    ocounts = [len(r.obstacle_rel) for r in readings]
+    first = readings[0] if readings else None
+    return BatchReading(
+        tick=first.tick if first else 0, t=first.t if first else 0.0,
+        agents=np.asarray(agents, dtype=np.intp),
+        starts=_starts(counts),
+        neighbor=np.array([index[j] for r in readings for j in r.neighbor_ids], dtype=np.intp),
+        neighbor_rel=_pairs([x for r in readings for x in r.neighbor_rel]),
+        neighbor_heading=np.array([h for r in readings for h in r.neighbor_heading],
+                                  dtype=np.float64),
+        obstacle_starts=_starts(ocounts),
+        obstacle_rel=_pairs([x for r in readings for x in r.obstacle_rel]),
+        boundary=_pairs([r.boundary for r in readings]),
+        heading=np.array([r.heading for r in readings], dtype=np.float64),
+        informed=np.array([r.position is not None for r in readings], dtype=bool),
+        position=_pairs([r.position if r.position is not None else (0.0, 0.0)
+                         for r in readings]),
+    )
+
+
+def _gather(starts: IntArray, rows: IntArray) -> IntArray:
+    """The element indices of segments ``rows``, in order."""
+    parts = [np.arange(starts[r], starts[r + 1]) for r in rows.tolist()]
+    return np.concatenate(parts).astype(np.intp) if parts else np.zeros(0, dtype=np.intp)
+
+
+def _starts(counts: Sequence[int] | IntArray) -> IntArray:
+    out = np.zeros(len(counts) + 1, dtype=np.intp)
+    np.cumsum(counts, out=out[1:])
+    return out
+
+
+def _pairs(rows: Sequence[Sequence[float]]) -> np.ndarray:
+    return np.array(rows, dtype=np.float64).reshape(-1, 2)
