@@ -254,6 +254,22 @@ class LockstepConfig(BaseModel):
     )
 
 
+class MetricsConfig(BaseModel):
+    """How often the costlier per-tick metrics are computed."""
+
+    model_config = _CONFIG
+
+    fiedler_every: int = Field(
+        1,
+        ge=1,
+        le=10**6,
+        strict=True,
+        description="Compute the Fiedler value lambda_2 every this many ticks (NaN between; "
+        "connectivity itself is checked exactly every tick). A sparse lambda_2 of 10,000 "
+        "agents costs ~0.2 s, far more than the tick.",
+    )
+
+
 class Scenario(BaseModel):
     """A complete scenario; `loading.load_scenario` returns it checked and resolved."""
 
@@ -286,6 +302,9 @@ class Scenario(BaseModel):
     )
     noise: NoiseConfig = Field(
         default_factory=NoiseConfig, description="Seeded sensor noise on ranges and bearings."
+    )
+    metrics: MetricsConfig = Field(
+        default_factory=MetricsConfig, description="Cadence of the costlier per-tick metrics."
     )
 
     @property

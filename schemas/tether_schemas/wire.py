@@ -51,6 +51,45 @@ class CommandMsg(BaseModel):
     phi: Finite = Field(description="The agent's phi_i at its reading (diagnostic, in [0, 1]).")
 
 
+Blob = Annotated[bytes, Field(max_length=64 * 1024 * 1024)]
+
+
+class HostSensorMsg(BaseModel):
+    """world -> agent host (``--wire per-host``): the readings of the host's agents.
+
+    The arrays of tether_core.batch.BatchReading as little-endian bytes (int64 for
+    indices, float64 for values, uint8 for flags); row r belongs to agent
+    ``agents[r]`` alone. tether_bus.codec checks the shapes.
+    """
+
+    model_config = _WIRE
+    kind: Literal["host_sensor"] = "host_sensor"
+    tick: Tick
+    t: Finite
+    agents: Blob = Field(description="int64 (n,): scenario indices of the agents with a reading.")
+    starts: Blob = Field(description="int64 (n+1,): each agent's rows of the neighbour arrays.")
+    neighbor: Blob = Field(description="int64 (E,): scenario index of each neighbour.")
+    neighbor_rel: Blob = Field(description="float64 (E, 2): p_j - p_i (m).")
+    neighbor_heading: Blob = Field(description="float64 (E,): wrap(theta_j - theta_i).")
+    obstacle_starts: Blob = Field(description="int64 (n+1,): each agent's obstacle rows.")
+    obstacle_rel: Blob = Field(description="float64 (M, 2): p_k - p_i (m).")
+    boundary: Blob = Field(description="float64 (n, 2): nearest boundary point - p_i (m).")
+    heading: Blob = Field(description="float64 (n,): own compass heading (rad).")
+    informed: Blob = Field(description="uint8 (n,): 1 for informed agents.")
+    position: Blob = Field(description="float64 (n, 2): own position if informed, else 0.")
+
+
+class HostCommandMsg(BaseModel):
+    """agent host -> world (``--wire per-host``): one command per agent of the reading."""
+
+    model_config = _WIRE
+    kind: Literal["host_command"] = "host_command"
+    tick: Tick
+    agents: Blob = Field(description="int64 (n,): scenario indices, as in the reading.")
+    control: Blob = Field(description="float64 (n, 2): each agent's control.")
+    phi: Blob = Field(description="float64 (n,): each agent's phi_i.")
+
+
 class StateMsg(BaseModel):
     """world -> anyone: state k, the commands applied to reach it, and its metrics."""
 

@@ -22,17 +22,21 @@ def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_host_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ids", nargs="+", required=True, help="the ids of the hosted agents")
+    parser.add_argument("--host", default=None, metavar="HOST",
+                        help="the per-host wire mode: take the agents' readings in one message "
+                             "per tick on hosts/HOST/sensor and answer on hosts/HOST/command "
+                             "(the world's hosts are h0, h1, ... of --agents-per-host agents)")
     _common(parser)
 
 
-def _serve(args: argparse.Namespace, ids: list[str]) -> int:
+def _serve(args: argparse.Namespace, ids: list[str], host: str | None = None) -> int:
     from tether_agent.host import run_host
     from tether_bus.process import service_setup
     from tether_schemas.loading import load_scenario
 
     service_setup()
     scenario = load_scenario(args.scenario)
-    run_host(scenario, args.run, ids, ZenohOptions.from_args(args))
+    run_host(scenario, args.run, ids, ZenohOptions.from_args(args), host=host)
     return 0
 
 
@@ -41,4 +45,4 @@ def agent_main(args: argparse.Namespace) -> int:
 
 
 def host_main(args: argparse.Namespace) -> int:
-    return _serve(args, list(args.ids))
+    return _serve(args, list(args.ids), args.host)

@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING, Any
 from tether_bus import keys
 from tether_bus.codec import WireError, command_message, decode, pack, reading_from
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
-from tether_core.controllers import Controller, make_controller
-from tether_schemas.wire import EventMsg, SensorMsg
+from tether_bus.hostwire import batch_from, host_command_message
+from tether_core.controllers import Controller, make_batch_controller, make_controllers
+from tether_schemas.wire import EventMsg, HostSensorMsg, SensorMsg
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -46,14 +47,45 @@ class HostedAgent:
         self.publisher.put(pack(command_message(self.controller.step(reading))))
 
 
+class BatchedHost:
+    """``--wire per-host``: all of a host's agents' readings in one message, one answer.
+
+    The batch controller works row by row, each agent on its own reading (and,
+    for rendezvous, with its own controller's state).
+    """
+
+    def __init__(self, scenario: Scenario, agent_ids: list[str], publisher: Any) -> None:
+        index = {a: k for k, a in enumerate(scenario.agent_ids)}
+        self.agents = sorted(index[a] for a in agent_ids)
+        self.mine = set(self.agents)
+        self.n_agents = len(index)
+        controllers = make_controllers(scenario, [scenario.agent_ids[k] for k in self.agents])
+        self.controller = make_batch_controller(scenario, self.agents, controllers)
+        self.publisher = publisher
+
+    def on_sensor(self, sample: Any) -> None:
+        try:
+            batch = batch_from(decode(sample.payload.to_bytes(), HostSensorMsg), self.n_agents)
+        except WireError:
+            return
+        if not set(batch.agents.tolist()) <= self.mine:
+            return  # not our agents: never compute for anybody else
+        control, phi = self.controller.step(batch)
+        self.publisher.put(pack(host_command_message(batch.tick, batch.agents, control, phi)))
+
+
 def run_host(
     scenario: Scenario,
     run_id: str,
     agent_ids: list[str],
     zenoh_options: ZenohOptions,
     on_ready: Callable[[], None] | None = None,
+    host: str | None = None,
 ) -> None:
-    """Serve ``agent_ids`` until the run stops (run_stop event) or the process is told to end."""
+    """Serve ``agent_ids`` until the run stops (run_stop event) or the process is told to end.
+
+    ``host``: the per-host wire mode, on that host's keys.
+    """
 
     unknown = [a for a in agent_ids if a not in scenario.agent_ids]
     if unknown:
@@ -68,13 +100,18 @@ def run_host(
             pass
 
     with open_session(zenoh_options) as session:
-        agents = [
-            HostedAgent(a, make_controller(scenario, a),
-                        fast_publisher(session, keys.command(run_id, a)))
-            for a in agent_ids
-        ]
-        subscribers = [session.declare_subscriber(keys.sensor(run_id, agent.ident),
-                                                  agent.on_sensor) for agent in agents]
+        if host is not None:
+            batched = BatchedHost(scenario, agent_ids,
+                                  fast_publisher(session, keys.host_command(run_id, host)))
+            subscribers = [session.declare_subscriber(keys.host_sensor(run_id, host),
+                                                      batched.on_sensor)]
+        else:
+            agents = [
+                HostedAgent(a, c, fast_publisher(session, keys.command(run_id, a)))
+                for a, c in zip(agent_ids, make_controllers(scenario, agent_ids), strict=True)
+            ]
+            subscribers = [session.declare_subscriber(keys.sensor(run_id, agent.ident),
+                                                      agent.on_sensor) for agent in agents]
         events = session.declare_subscriber(keys.events(run_id), on_event)
         # Tokens last: whoever sees an agent's token knows its subscriber is in place.
         tokens = [session.liveliness().declare_token(keys.alive(run_id, "agent", a))

@@ -9,8 +9,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tether_core.controllers import make_controller
-from tether_world.faults import FaultPlan, assemble, miss_event
+from tether_core.controllers import (
+    BatchController,
+    Command,
+    Controller,
+    make_batch_controller,
+    make_controllers,
+)
+from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
 
@@ -28,6 +34,28 @@ def _pace(start: float, tick: int, dt: float, realtime: float) -> None:
             time.sleep(ahead)
 
 
+def _commands(sim: Simulation, plan: FaultPlan, faults: TickFaults,
+              controllers: list[Controller], batch: BatchController) -> dict[int, Command]:
+    """Every agent's command of this tick, except those the faults cut off or lose.
+
+    All agents at once through the batch controller when every agent gets its plain
+    reading; otherwise one agent after the other. Both give the same bits.
+    """
+    if plan.transparent and not faults.no_reading:
+        control, phi = batch.step(sim.read_batch())
+        return {k: Command(sim.tick, (c[0], c[1]), p) for k, (c, p) in
+                enumerate(zip(control.tolist(), phi.tolist(), strict=True))
+                if k not in faults.command_lost}
+    got = {}
+    for k, reading in enumerate(plan.readings(sim.readings(), faults)):
+        if k in faults.no_reading:
+            continue
+        command = controllers[k].step(reading)
+        if k not in faults.command_lost:
+            got[k] = command
+    return got
+
+
 def run_inprocess(
     scenario: Scenario,
     run: RunDirectory | None = None,
@@ -35,7 +63,8 @@ def run_inprocess(
 ) -> tuple[Simulation, RunOutcome]:
     """Run ``scenario`` to its last tick (or Ctrl-C); write ``run`` if given."""
     sim = Simulation(scenario)
-    controllers = [make_controller(scenario, a) for a in sim.agent_ids]
+    controllers = make_controllers(scenario, sim.agent_ids)
+    batch = make_batch_controller(scenario, range(sim.n), controllers)
 
     def emit(event: Event) -> None:
         if run is not None:
@@ -54,13 +83,7 @@ def run_inprocess(
             faults = plan.at(sim.tick)
             for event in faults.events:
                 emit(event)
-            got = {}
-            for k, reading in enumerate(plan.readings(sim.readings(), faults)):
-                if k in faults.no_reading:
-                    continue
-                command = controllers[k].step(reading)
-                if k not in faults.command_lost:
-                    got[k] = command
+            got = _commands(sim, plan, faults, controllers, batch)
             assembled = assemble(sim.n, got, last, scenario.lockstep.on_miss)
             if assembled is None:
                 status = "aborted"

@@ -15,6 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="the run directory to write")
     parser.add_argument("--start-timeout", type=float, default=600.0,
                         help="seconds to wait for the orchestrator's start (default 600)")
+    parser.add_argument("--agents-per-host", type=int, default=0, metavar="K",
+                        help="the per-host wire mode: one reading message per host of K "
+                             "consecutive agents (hosts h0, h1, ...) instead of one per agent")
     add_zenoh_arguments(parser)
 
 
@@ -26,6 +29,6 @@ def main(args: argparse.Namespace) -> int:
     service_setup()
     scenario = load_scenario(args.scenario)
     outcome = serve(scenario, args.run, args.out, ZenohOptions.from_args(args),
-                    start_timeout=args.start_timeout)
+                    start_timeout=args.start_timeout, per_host=args.agents_per_host)
     print(f"world: {outcome.status} after {outcome.metrics['ticks']} ticks", flush=True)
     return 0 if outcome.status == "completed" else 1

@@ -55,6 +55,12 @@ class FaultPlan:
         self._active: set[int] = set()
         self.counts: dict[str, int] = {}
 
+    @property
+    def transparent(self) -> bool:
+        """Readings pass through unchanged (no noise, no delays): batches may skip
+        :meth:`readings`, which would return them as they are."""
+        return not (self.noise.range_std or self.noise.bearing_std) and self.max_delay == 0
+
     def at(self, tick: int) -> TickFaults:
         """The faults of tick ``tick``; call once per tick, in order."""
         out = TickFaults()

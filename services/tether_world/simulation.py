@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from tether_core.batch import BatchReading
 from tether_core.dynamics import euler_step
 from tether_core.errors import SimulationError
 from tether_core.geometry import FloatArray, norms
@@ -97,6 +98,10 @@ class Simulation:
         """Every agent's reading of the current state."""
         return self.sensor.read(self.tick, self.t, self.pose, pairs=self._pairs)
 
+    def read_batch(self) -> BatchReading:
+        """The same readings as one batch of flat arrays (for batched controllers)."""
+        return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=self._pairs)
+
     def step(self, control: FloatArray, phi: FloatArray | None = None) -> list[Event]:
         """Apply tick k's commands (N, 2) in agent order; return the events of state k+1."""
         self.advance(control, phi)
@@ -148,9 +153,14 @@ class Simulation:
         self.edge_up = up
         self.broken_ever |= ~up
         heading = self.task_error.heading_errors(self.pose)
+        connected = is_connected(self.n, pi, pj)
+        if self.tick % self.scenario.metrics.fiedler_every == 0:
+            fiedler = fiedler_value(self.n, pi, pj) if connected else 0.0
+        else:
+            fiedler = float("nan")
         self.series.append(
-            fiedler=fiedler_value(self.n, pi, pj),
-            connected=float(is_connected(self.n, pi, pj)),
+            fiedler=fiedler,
+            connected=float(connected),
             min_pair_distance=min_pair_distance(pos),
             min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles),
             min_boundary_distance=float(self.sensor.workspace_radius - norms(pos).max()),
