@@ -166,8 +166,9 @@ def _parse_json(text: str, source: str) -> object:
 
 
 def _parse_yaml(text: str, source: str) -> object:
-    loader = _YamlLoader(text)
+    loader = None
     try:
+        loader = _YamlLoader(text)  # the pure-Python reader checks the characters here
         node = loader.get_single_node()
         if node is None:
             return None
@@ -175,14 +176,20 @@ def _parse_yaml(text: str, source: str) -> object:
         return loader.construct_document(node)
     except yaml.MarkedYAMLError as e:
         raise _fail(_yaml_message(e), source) from None
+    except yaml.reader.ReaderError as e:  # a control character; its str() takes two lines
+        line = text.count("\n", 0, e.position) + 1
+        column = e.position - (text.rfind("\n", 0, e.position) + 1) + 1
+        raise _fail(f"YAML syntax error at line {line}, column {column}: character "
+                    f"#x{e.character:04x}: {e.reason}", source) from None
     except yaml.YAMLError as e:
-        raise _fail(f"YAML error: {e}", source) from None
+        raise _fail("YAML error: " + " ".join(str(e).split()), source) from None
     except RecursionError:
         raise _fail("YAML nested too deeply to be a scenario", source) from None
     except ValueError as e:  # e.g. an integer literal with more than 4300 digits
         raise _fail(f"YAML value error: {e}", source) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _yaml_message(e: yaml.MarkedYAMLError) -> str:
@@ -208,8 +215,11 @@ def _inspect(root: yaml.Node, source: str) -> None:
         if id(node) in sizes:
             return sizes[id(node)]
         if id(node) in open_nodes:
-            raise _fail(f"{format_path(loc) or 'the document'} refers to itself through a "
-                        "YAML alias; a scenario cannot be recursive", source)
+            where = format_path(loc)
+            raise ScenarioInvalid([Problem(where, f"{'' if where else 'the document '}refers "
+                                                  "to itself through a YAML alias (anchored at "
+                                                  f"line {node.start_mark.line + 1}); a scenario "
+                                                  "cannot be recursive")], source)
         if len(loc) > MAX_DEPTH:
             raise _fail(f"YAML nested more than {MAX_DEPTH} levels deep", source)
         open_nodes.add(id(node))
@@ -222,8 +232,10 @@ def _inspect(root: yaml.Node, source: str) -> None:
             for key, value in node.value:
                 name = key.value if isinstance(key, yaml.ScalarNode) else "?"
                 if name in seen and name != "<<":
-                    raise _fail(f"{format_path((*loc, name))}: duplicate key {name!r} at line "
-                                f"{key.start_mark.line + 1} (first at line {seen[name]})", source)
+                    raise ScenarioInvalid([Problem(format_path((*loc, name)),
+                                                   f"duplicate key {name!r} at line "
+                                                   f"{key.start_mark.line + 1} (first at line "
+                                                   f"{seen[name]})")], source)
                 seen[name] = key.start_mark.line + 1
                 total += size(key, (*loc, name)) + size(value, (*loc, name))
         open_nodes.discard(id(node))
