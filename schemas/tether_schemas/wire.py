@@ -100,7 +100,9 @@ class StateMsg(BaseModel):
     agent_ids: list[str]
     pose: list[Vec3] = Field(description="x, y, theta per agent (theta 0 for single integrators).")
     control: list[Vec2] = Field(description="Commands applied from tick k-1 to k; empty at k = 0.")
-    phi: list[float] = Field(description="phi_i reported with those commands (NaN if none).")
+    # NaN where an agent's command was missed (the model config refuses NaN elsewhere).
+    phi: list[Annotated[float, Field(allow_inf_nan=True)]] = Field(
+        description="phi_i reported with those commands (NaN if none).")
     metrics: dict[str, float | None] = Field(description="The per-tick metrics of state k.")
 
 
