@@ -16,6 +16,7 @@ _WIRE = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
+MAX_EVENT_DEPTH = 16  # an event's own fields: the run_stop event's metrics nest 3 deep
 Tick = Annotated[int, Field(ge=0, le=10**9, description="Lock-step tick number k.")]
 
 
@@ -113,6 +114,25 @@ class EventMsg(BaseModel):
     kind: str = Field(description="What happened.")
     tick: Tick
     t: float | None = None
+
+    @model_validator(mode="after")
+    def _json_fields(self) -> EventMsg:
+        # Events end up as lines of events.jsonl: bytes, msgpack extension types or
+        # nesting deep enough to exhaust json's recursion must be refused here, not there.
+        todo: list[tuple[object, int]] = [(v, 1) for v in (self.model_extra or {}).values()]
+        while todo:
+            value, depth = todo.pop()
+            if depth > MAX_EVENT_DEPTH:
+                raise ValueError(f"nested more than {MAX_EVENT_DEPTH} levels deep")
+            if isinstance(value, list):
+                todo.extend((v, depth + 1) for v in value)
+            elif isinstance(value, dict):
+                if not all(isinstance(k, str) for k in value):
+                    raise ValueError("a mapping key is not a string")
+                todo.extend((v, depth + 1) for v in value.values())
+            elif not (value is None or type(value) in (bool, int, float, str)):
+                raise ValueError(f"a {type(value).__name__} is not a JSON value")
+        return self
 
 
 class ControlMsg(BaseModel):
