@@ -71,3 +71,26 @@ def test_readings_scale_to_many_agents() -> None:
     d = np.hypot(*(pose[:, :2] - pose[k, :2]).T)
     expected = tuple(f"a{j}" for j in np.flatnonzero(d <= 2.0) if j != k)
     assert readings[k].neighbor_ids == expected
+
+
+def test_tree_and_all_pairs_give_the_same_readings(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Both ways of finding neighbours and obstacles (all pairs for small scenes, k-d
+    trees for large ones) give the same readings, bit for bit, also with an agent
+    exactly on an obstacle and pairs exactly at R_s."""
+    from tether_core import sensing
+
+    rng = np.random.default_rng(3)
+    pose = np.zeros((400, 3))
+    pose[:, :2] = rng.uniform(-9, 9, size=(400, 2)) / 1.3
+    pose[1, :2] = pose[0, :2] + (2.0, 0.0)  # exactly at the sensing radius
+    obstacles = rng.uniform(-7, 7, size=(300, 2))
+    obstacles[0] = pose[5, :2]  # an agent on an obstacle
+    tree = model(400, obstacles=obstacles)  # > 64 obstacles: the obstacle tree
+    by_tree = tree.read_batch(0, 0.0, pose)
+    monkeypatch.setattr(sensing, "DENSE_MAX", 10**6)
+    dense = model(400, obstacles=obstacles)  # all agent pairs, all agent-obstacle pairs
+    by_pairs = dense.read_batch(0, 0.0, pose)
+    assert tree._obstacle_tree is not None and dense._obstacle_tree is None
+    for name in ("starts", "neighbor", "neighbor_rel", "obstacle_starts", "obstacle_rel"):
+        assert getattr(by_tree, name).tobytes() == getattr(by_pairs, name).tobytes(), name
+    assert 1 in by_tree.neighbor[by_tree.starts[0]:by_tree.starts[1]]

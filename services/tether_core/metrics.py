@@ -21,7 +21,7 @@ from tether_core.sensing import DENSE_MAX, upper_pairs
 
 # Up to this many agents a dense eigensolve is cheapest; above it, a sparse
 # shift-invert Lanczos on the Laplacian (O(edges) per iteration, not O(N^3)).
-DENSE_FIEDLER_MAX = 200
+DENSE_FIEDLER_MAX = 64
 
 
 def fiedler_value(n: int, pi: np.ndarray, pj: np.ndarray) -> float:
@@ -57,7 +57,7 @@ def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
     """Whether the graph is connected, by its components (exact, unlike lambda_2 > 0 in floats)."""
     if n < 2:
         return True
-    if n <= DENSE_MAX:
+    if n <= DENSE_FIEDLER_MAX:
         # Reachability by repeated squaring: log2(n) small matrix products.
         reach = np.eye(n)
         reach[pi, pj] = 1.0
@@ -71,11 +71,19 @@ def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
     return bool(count == 1)
 
 
-def min_pair_distance(positions: FloatArray) -> float:
-    """Smallest distance between two agents (inf for a single agent)."""
+def min_pair_distance(positions: FloatArray, close: tuple[np.ndarray, np.ndarray] | None = None,
+                      ) -> float:
+    """Smallest distance between two agents (inf for a single agent).
+
+    ``close``: pairs known to hold every pair within some radius (the sensor's); if
+    there is any, the nearest pair is among them.
+    """
     n = len(positions)
     if n < 2:
         return float("inf")
+    if close is not None and len(close[0]):
+        i, j = close
+        return float(norms(positions[j] - positions[i]).min())
     if n <= DENSE_MAX:
         i, j = upper_pairs(n)
         return float(norms(positions[j] - positions[i]).min())

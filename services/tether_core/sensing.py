@@ -149,14 +149,12 @@ class SensorModel:
             d = np.sqrt(rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1])
             agent, k = np.nonzero(d <= self.sensing_radius)
             return agent.astype(np.intp), k.astype(np.intp)
-        lists = self._obstacle_tree.query_ball_point(
-            positions, self.sensing_radius * (1.0 + _TREE_SLACK))
-        agent = np.repeat(np.arange(len(positions)), [len(x) for x in lists])
-        k = np.array(sorted_concat(lists), dtype=np.intp)
+        from scipy.spatial import cKDTree
+
+        found = cKDTree(positions).sparse_distance_matrix(
+            self._obstacle_tree, self.sensing_radius * (1.0 + _TREE_SLACK), output_type="ndarray")
+        agent, k = found["i"].astype(np.intp), found["j"].astype(np.intp)
         keep = norms(self.obstacles[k] - positions[agent]) <= self.sensing_radius
-        return agent[keep].astype(np.intp), k[keep]
-
-
-def sorted_concat(lists: Sequence[Sequence[int]]) -> list[int]:
-    """Each list sorted (obstacle order), then all concatenated."""
-    return [k for ks in lists for k in sorted(ks)]
+        m = len(self.obstacles)
+        key = np.sort(agent[keep] * m + k[keep])  # by agent, then obstacle order
+        return key // m, key % m

@@ -35,17 +35,21 @@ def _pace(start: float, tick: int, dt: float, realtime: float) -> None:
 
 
 def _commands(sim: Simulation, plan: FaultPlan, faults: TickFaults,
-              controllers: list[Controller], batch: BatchController) -> dict[int, Command]:
-    """Every agent's command of this tick, except those the faults cut off or lose.
+              controllers: list[Controller], batch: BatchController, last: np.ndarray,
+              policy: str) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
+    """This tick's commands in agent order with the miss policy applied, as
+    :func:`assemble` gives them (None: abort).
 
     All agents at once through the batch controller when every agent gets its plain
     reading; otherwise one agent after the other. Both give the same bits.
     """
     if plan.transparent and not faults.no_reading:
         control, phi = batch.step(sim.read_batch())
-        return {k: Command(sim.tick, (c[0], c[1]), p) for k, (c, p) in
-                enumerate(zip(control.tolist(), phi.tolist(), strict=True))
-                if k not in faults.command_lost}
+        if not faults.command_lost:
+            return control, phi, []
+        return assemble(sim.n, {k: Command(sim.tick, (c[0], c[1]), p) for k, (c, p) in
+                                enumerate(zip(control.tolist(), phi.tolist(), strict=True))
+                                if k not in faults.command_lost}, last, policy)
     got = {}
     for k, reading in enumerate(plan.readings(sim.readings(), faults)):
         if k in faults.no_reading:
@@ -53,7 +57,7 @@ def _commands(sim: Simulation, plan: FaultPlan, faults: TickFaults,
         command = controllers[k].step(reading)
         if k not in faults.command_lost:
             got[k] = command
-    return got
+    return assemble(sim.n, got, last, policy)
 
 
 def run_inprocess(
@@ -83,8 +87,8 @@ def run_inprocess(
             faults = plan.at(sim.tick)
             for event in faults.events:
                 emit(event)
-            got = _commands(sim, plan, faults, controllers, batch)
-            assembled = assemble(sim.n, got, last, scenario.lockstep.on_miss)
+            assembled = _commands(sim, plan, faults, controllers, batch, last,
+                                  scenario.lockstep.on_miss)
             if assembled is None:
                 status = "aborted"
                 break

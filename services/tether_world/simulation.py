@@ -161,7 +161,7 @@ class Simulation:
         self.series.append(
             fiedler=fiedler,
             connected=float(connected),
-            min_pair_distance=min_pair_distance(pos),
+            min_pair_distance=min_pair_distance(pos, self._pairs),
             min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles),
             min_boundary_distance=float(self.sensor.workspace_radius - norms(pos).max()),
             error=self.task_error.error(self.pose),

@@ -1,0 +1,170 @@
+"""The benchmark suite's markdown table and plot, from its results.json rows."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def _find(results: dict[str, Any], group: str, **match: Any) -> dict[str, Any]:
+    for row in results["rows"]:
+        spec = row["spec"]
+        if row["group"] == group and all(spec.get(k) == v for k, v in match.items()):
+            return row  # type: ignore[no-any-return]
+    return {}
+
+
+def _rate(row: dict[str, Any]) -> float | None:
+    return row.get("rate") if row and "error" not in row else None
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "—" if x is None else f"{x:.{digits}g}"
+
+
+def _ratio(a: float | None, b: float | None) -> str:
+    return "—" if a is None or not b else f"{a / b:.2f}"
+
+
+def markdown(results: dict[str, Any]) -> str:
+    m = results["machine"]
+    lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB, Linux "
+             f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
+             f"{results['when']}; `{results['command']}`.", ""]
+    lines += _uf(results) + _scale(results) + _big(results) + _sensing(results)
+    lines += _memory(results)
+    return "\n".join(lines) + "\n"
+
+
+def _uf(results: dict[str, Any]) -> list[str]:
+    bare_rec = _rate(_find(results, "uf", kind="bare", recorder=True))
+    bare = _rate(_find(results, "uf", kind="bare", recorder=None))
+    rec = _find(results, "uf", kind="run", mode="distributed", recorder=True)
+    norec = _find(results, "uf", kind="run", mode="distributed", recorder=None)
+    inproc = _rate(_find(results, "uf", kind="run", mode="inprocess"))
+    return [
+        "**uf_formation** (20 agent processes, per-agent wire):", "",
+        "| loop | ticks/s | vs bare loop |", "|---|---|---|",
+        f"| bare Zenoh loop, state sink | {_fmt(bare_rec)} | 1.00 |",
+        f"| distributed, recorder on | {_fmt(_rate(rec))} | {_ratio(_rate(rec), bare_rec)} |",
+        f"| bare Zenoh loop, no sink | {_fmt(bare)} | 1.00 |",
+        f"| distributed, no recorder | {_fmt(_rate(norec))} | {_ratio(_rate(norec), bare)} |",
+        f"| in-process | {_fmt(inproc)} | {_ratio(inproc, bare)} |", "",
+        f"Start-up until the first tick: {_fmt(rec.get('startup_s'), 2)} s with the recorder; "
+        f"recorder overhead {_overhead(_rate(norec), _rate(rec))}.", "",
+    ]
+
+
+def _overhead(without: float | None, with_: float | None) -> str:
+    return "—" if not without or with_ is None else f"{100 * (1 - with_ / without):.0f}%"
+
+
+def _scale(results: dict[str, Any]) -> list[str]:
+    sizes = sorted({r["spec"]["n"] for r in results["rows"] if r["group"] == "scale"})
+    lines = [f"**Scale** (grid formation, {results['hosts']} agent hosts, recorder on; "
+             "ratios against the bare loop with the same processes and messages):", "",
+             "| N | per-agent wire | vs bare | per-host wire | vs bare | per-host / per-agent "
+             "| in-process | rendezvous per-host | rendezvous in-process |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for n in sizes:
+        f = {"group": "scale", "n": n, "task": "formation"}
+        pa = _rate(_find(results, kind="run", mode="distributed", wire="per-agent", **f))
+        pa_bare = _rate(_find(results, kind="bare", wire="per-agent", **f))
+        ph = _rate(_find(results, kind="run", mode="distributed", wire="per-host",
+                         recorder=True, **f))
+        ph_bare = _rate(_find(results, kind="bare", wire="per-host", **f))
+        inproc = _rate(_find(results, kind="run", mode="inprocess", **f))
+        r = {"group": "scale", "n": n, "task": "rendezvous"}
+        rph = _rate(_find(results, kind="run", mode="distributed", **r))
+        rin = _rate(_find(results, kind="run", mode="inprocess", **r))
+        lines.append(f"| {n} | {_fmt(pa)} | {_ratio(pa, pa_bare)} | {_fmt(ph)} | "
+                     f"{_ratio(ph, ph_bare)} | {_ratio(ph, pa)} | {_fmt(inproc)} | {_fmt(rph)} | "
+                     f"{_fmt(rin)} |")
+    if sizes:
+        n = sizes[-1]
+        f = {"group": "scale", "n": n, "task": "formation", "wire": "per-host"}
+        on = _rate(_find(results, kind="run", mode="distributed", recorder=True, **f))
+        off = _rate(_find(results, kind="run", mode="distributed", recorder=None, **f))
+        lines += ["", f"Recorder overhead at N = {n}, per-host wire: {_overhead(off, on)} "
+                      f"({_fmt(off)} ticks/s without, {_fmt(on)} with)."]
+    return [*lines, ""]
+
+
+def _big(results: dict[str, Any]) -> list[str]:
+    sizes = sorted({r["spec"]["n"] for r in results["rows"] if r["group"] == "big"})
+    if not sizes:
+        return []
+    lines = ["**Largest runs** (grid formation, no recorder):", "",
+             "| N | in-process, lambda_2 every tick | in-process, every 10th | "
+             f"distributed per-host ({results['hosts']} hosts), every 10th | vs bare | "
+             "world peak RSS |", "|---|---|---|---|---|---|"]
+    for n in sizes:
+        f = {"group": "big", "n": n}
+        every1 = _rate(_find(results, kind="run", mode="inprocess", fiedler_every=1, **f))
+        every10 = _rate(_find(results, kind="run", mode="inprocess", fiedler_every=10, **f))
+        dist = _find(results, kind="run", mode="distributed", **f)
+        bare = _rate(_find(results, kind="bare", **f))
+        world = dist.get("peak_mb", {}).get("world")
+        lines.append(f"| {n} | {_fmt(every1)} | {_fmt(every10)} | {_fmt(_rate(dist))} | "
+                     f"{_ratio(_rate(dist), bare)} | {_fmt(world, 4)} MB |")
+    return [*lines, ""]
+
+
+def _sensing(results: dict[str, Any]) -> list[str]:
+    rows = sorted((r for r in results["rows"] if r["group"] == "sensing" and "error" not in r),
+                  key=lambda r: r["spec"]["n"])
+    lines = ["**World sensing per tick** (neighbour pairs + every reading, best of 5):", "",
+             "| N | k-d tree (ms) | all pairs (ms) |", "|---|---|---|"]
+    lines += [f"| {r['spec']['n']} | {r['tree_ms']:.3g} | {_fmt(r.get('all_pairs_ms'))} |"
+              for r in rows]
+    return [*lines, ""]
+
+
+def _memory(results: dict[str, Any]) -> list[str]:
+    uf = _find(results, "uf", kind="run", mode="distributed", recorder=True)
+    sizes = sorted({r["spec"]["n"] for r in results["rows"] if r["group"] == "scale"})
+    host = _find(results, "scale", kind="run", mode="distributed", wire="per-host",
+                 task="formation", recorder=True, n=sizes[-1]) if sizes else {}
+    per = host.get("spec", {}).get("per_process", 0)
+    long_run = _find(results, "memory")
+    return [
+        "**Memory** (peak resident set size):", "",
+        f"- one agent process (uf_formation): {_fmt(uf.get('agent_process_peak_mb'))} MB",
+        f"- an agent host of {per} agents (N = {sizes[-1] if sizes else '—'}, per-host wire): "
+        f"{_fmt(host.get('agent_process_peak_mb'))} MB",
+        f"- the recorder over a {long_run.get('ticks', '—')}-tick run: "
+        f"{_fmt(long_run.get('recorder_mb_q2'))} MB (second quarter) → "
+        f"{_fmt(long_run.get('recorder_mb_q4'))} MB (last quarter)", "",
+    ]
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    series = [("distributed, per-agent wire", {"mode": "distributed", "wire": "per-agent"}),
+              ("distributed, per-host wire", {"mode": "distributed", "wire": "per-host",
+                                              "recorder": True}),
+              ("in-process", {"mode": "inprocess"})]
+    for label, match in series:
+        points = sorted((r["spec"]["n"], r["rate"]) for r in results["rows"]
+                        if r["group"] in ("scale", "big") and r["spec"].get("kind") == "run"
+                        and r["spec"].get("task") == "formation" and "rate" in r
+                        and r["spec"].get("fiedler_every", 1) == 1
+                        and all(r["spec"].get(k) == v for k, v in match.items()))
+        if points:
+            ax.plot(*zip(*points, strict=True), marker="o", label=label)
+    ax.axhline(10.0, color="grey", lw=0.8, ls="--", label="real time at dt = 0.1 s")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("agents N")
+    ax.set_ylabel("ticks per second")
+    ax.set_title(f"Grid formation, {results['hosts']} agent hosts, recorder on (distributed)")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", lw=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
