@@ -30,6 +30,7 @@ from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, open_session
 from tether_core.errors import SimulationError
+from tether_orchestrator.secure import ORCHESTRATOR, ROUTER, SecureBus
 from tether_orchestrator.starters import Child, Children, free_port, tether_command
 from tether_orchestrator.supervisor import Supervisor
 from tether_schemas.wire import StateMsg
@@ -100,20 +101,26 @@ def run_distributed(
     on_started: Callable[[Children], None] | None = None,
     recorder: ViewerOptions | None = None,
     say: Say | None = None,
+    secure: bool = False,
 ) -> RunOutcome:
     """Run ``scenario`` as services; the world writes ``run``'s data.
 
     ``recorder``: start the recorder service with these viewer options (None:
     no recorder). ``say`` gets warnings (the recorder died, its viewer was
     unavailable). ``on_started`` sees the started processes (tests use it to
-    kill one).
+    kill one). ``secure``: every session is a client of a router started for the
+    run, which authenticates it and enforces its access rules (tether_orchestrator.secure;
+    ``zenoh_options`` are then unused).
     """
 
     run.write_scenario(scenario)
     run.close()  # from here on the world appends to events.jsonl
     run_id = new_run_id(scenario.name)
     scenario_file = str(run.path / "scenario.json")
-    if zenoh_options.connect or zenoh_options.config:
+    bus = SecureBus.for_run(run.path, run_id) if secure else None
+    if bus is not None:
+        world_opts, child_opts = bus.options("world"), bus.options(ORCHESTRATOR)
+    elif zenoh_options.connect or zenoh_options.config:
         world_opts = child_opts = zenoh_options
     else:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -126,7 +133,10 @@ def run_distributed(
         # Every child first: forking is only safe before our own zenoh session exists.
         fork = children.can_fork()
         specs = service_specs(scenario, run_id, Path(scenario_file), run.path,
-                              world_opts, child_opts, agents_per_process, recorder)
+                              world_opts, child_opts, agents_per_process, recorder,
+                              None if bus is None else bus.options)
+        if bus is not None:  # first: the others retry until it listens
+            specs.insert(0, bus.router_spec(specs, startup_timeout))
         for spec in specs:
             if fork:
                 children.fork(spec.name, spec.target)
@@ -135,12 +145,16 @@ def run_distributed(
         world = next(c for c in children.children if c.name == "world")
         if on_started is not None:
             on_started(children)
+        if bus is not None:
+            bus.wait_for_router(children.children[0], startup_timeout)
         with open_session(child_opts) as session:
             startup = _drive(session, scenario, run_id, watch, world, children,
                              startup_timeout, progress, started, say or _ignore, specs)
         _await_recorder(children, recorder, watch, say or _ignore)
     finally:
         children.stop_all()
+        if bus is not None:
+            bus.remove()
     outcome = _read_outcome(run.path, world, watch.tick)
     outcome.metrics["startup_s"] = startup
     outcome.metrics.setdefault("faults", {}).update(_process_fault_counts(run.path))
@@ -163,16 +177,19 @@ def service_specs(
     scenario: Scenario, run_id: str, scenario_file: Path, out: Path,
     world_opts: ZenohOptions, child_opts: ZenohOptions, per_process: int,
     recorder: ViewerOptions | None = None,
+    options_of: Callable[[str], ZenohOptions] | None = None,
 ) -> list[ServiceSpec]:
     """The recorder (if any) first, so that it is subscribed before state 0 exists; then
-    the world; then the agent processes (one agent each, or hosts)."""
+    the world; then the agent processes (one agent each, or hosts). ``options_of``: each
+    process's own options by its name, instead of ``child_opts`` (``--secure``)."""
     specs = []
     if recorder is not None:
+        rec_opts = child_opts if options_of is None else options_of(RECORDER)
         specs.append(ServiceSpec(
             RECORDER,
             tether_command("recorder", "--run", run_id, "--scenario", str(scenario_file),
-                           "--out", str(out), *recorder.argv(), *child_opts.argv()),
-            lambda: _recorder_target(scenario, run_id, out, child_opts, recorder),
+                           "--out", str(out), *recorder.argv(), *rec_opts.argv()),
+            lambda: _recorder_target(scenario, run_id, out, rec_opts, recorder),
         ))
     specs.append(ServiceSpec(
         "world",
@@ -183,11 +200,13 @@ def service_specs(
     for ids in agent_groups(scenario.agent_ids, per_process):
         name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
         which = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
+        opts = child_opts if options_of is None else options_of(name)
         specs.append(ServiceSpec(
             name,
             tether_command(*which, "--run", run_id, "--scenario", str(scenario_file),
-                           *child_opts.argv()),
-            lambda ids=ids: _host_target(scenario, run_id, ids, child_opts),  # type: ignore[misc]
+                           *opts.argv()),
+            lambda ids=ids, opts=opts: _host_target(  # type: ignore[misc]
+                scenario, run_id, ids, opts),
             tuple(ids),
         ))
     return specs
@@ -285,11 +304,21 @@ def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
         reason = supervisor.poll(watch.tick)
         if reason:
             return reason
+        _check_router(supervisor.children)
         watch.changed.clear()
         watch.changed.wait(0.05)
+    _check_router(supervisor.children)  # the world may have raced to the end without it
     if progress is not None:
         progress(watch.tick, ticks)
     return ""
+
+
+def _check_router(children: Children) -> None:
+    """A ``--secure`` run's router carries every message: without it the run is void."""
+    router = _child(children, ROUTER)
+    if router is not None and router.exited() is not None:
+        raise SimulationError(_death_message(router, "during the run")
+                              + " Every message went through it; the run cannot go on.")
 
 
 def _child(children: Children, name: str) -> Child | None:

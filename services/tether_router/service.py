@@ -77,6 +77,11 @@ def listen_endpoints(options: ZenohOptions) -> str:
 def serve(options: ZenohOptions, *, tokens: bool = True, out: TextIO | None = None,
           stop: threading.Event | None = None) -> int:
     """Route until SIGINT or SIGTERM (or ``stop`` is set); 0 after a clean stop."""
+    import zenoh
+
+    # zenoh's own log, when RUST_LOG asks for it: e.g. the access control's decisions,
+    # RUST_LOG=zenoh::net::routing::interceptor::access_control=trace (on stdout).
+    zenoh.try_init_log_from_env()
     log = Log(out or sys.stdout)
     options = options.with_(mode="router")  # whatever a config file says
     stop = stop or threading.Event()
