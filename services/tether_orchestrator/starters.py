@@ -15,6 +15,7 @@ session, and falls back to spawning if a thread exists.
 from __future__ import annotations
 
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -32,10 +33,32 @@ from tether_bus.process import PARENT_ENV
 
 
 def free_port() -> int:
-    """A TCP port on loopback that was free a moment ago (for the world's listener)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A TCP port on loopback that was free a moment ago (for the world's listener).
+
+    Drawn at random below the kernel's ephemeral range: a port the kernel hands out
+    for "port 0" (every zenoh peer's own listener, every outgoing connection) would be
+    taken again by anyone within moments, and the world's bind would fail.
+    """
+    low = _ephemeral_low()
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randrange(max(1024, low - 12000), low)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # a crowded machine
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def _ephemeral_low() -> int:
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
 
 
 def tether_command(*args: str) -> list[str]:

@@ -15,8 +15,9 @@ from collections import Counter
 
 from tether_bus import keys
 from tether_bus.codec import WireError, command_from, decode
+from tether_bus.hostwire import commands_from
 from tether_core.controllers import Command
-from tether_schemas.wire import CommandMsg
+from tether_schemas.wire import CommandMsg, HostCommandMsg
 
 MAX_KEY_IN_EVENT = 200
 
@@ -24,9 +25,11 @@ MAX_KEY_IN_EVENT = 200
 class CommandInbox:
     """Commands for one tick at a time, from agents' own keys only."""
 
-    def __init__(self, run: str, agent_ids: tuple[str, ...]) -> None:
+    def __init__(self, run: str, agent_ids: tuple[str, ...],
+                 hosts: dict[str, set[int]] | None = None) -> None:
         self.run = run
         self.index = {a: k for k, a in enumerate(agent_ids)}
+        self.hosts = hosts or {}  # per-host wire: host id -> its agents' indices
         self._cond = threading.Condition()
         self._tick = -1
         self._slots: dict[int, Command] = {}
@@ -64,17 +67,41 @@ class CommandInbox:
             self._drop(key, "malformed")
             return
         with self._cond:
-            if command.tick != self._tick:
-                reason = "stale_tick" if command.tick < self._tick else "future_tick"
-                self._drop_locked(key, reason)
-            elif idx in self._ignore:
-                self._drop_locked(key, "fault_injected")
-            elif idx in self._slots:
-                self._drop_locked(key, "duplicate")
-            else:
-                self._slots[idx] = command
-                if self._complete():
-                    self._cond.notify_all()
+            self._accept_locked(key, idx, command)
+
+    def offer_host(self, key: str, payload: bytes) -> None:
+        """Take one host's batched commands (``--wire per-host``; any thread)."""
+        host = keys.host_of(self.run, key, "command")
+        group = self.hosts.get(host) if host is not None else None
+        if group is None:
+            self._drop(key, "unknown_host")
+            return
+        try:
+            msg = decode(payload, HostCommandMsg)
+            agents, control, phi = commands_from(msg)
+        except WireError:
+            self._drop(key, "malformed")
+            return
+        rows = agents.tolist()
+        if not set(rows) <= group:
+            self._drop(key, "not_its_agent")
+            return
+        with self._cond:
+            for k, c, p in zip(rows, control.tolist(), phi.tolist(), strict=True):
+                self._accept_locked(key, k, Command(msg.tick, (c[0], c[1]), p))
+
+    def _accept_locked(self, key: str, idx: int, command: Command) -> None:
+        if command.tick != self._tick:
+            reason = "stale_tick" if command.tick < self._tick else "future_tick"
+            self._drop_locked(key, reason)
+        elif idx in self._ignore:
+            self._drop_locked(key, "fault_injected")
+        elif idx in self._slots:
+            self._drop_locked(key, "duplicate")
+        else:
+            self._slots[idx] = command
+            if self._complete():
+                self._cond.notify_all()
 
     def set_alive(self, agent: str, alive: bool) -> None:
         """An agent's token came or went: do not wait for a dead agent (any thread)."""
