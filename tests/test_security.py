@@ -248,12 +248,15 @@ def test_a_rogue_agent_is_refused_by_the_router(tmp_path: Path, no_leftovers: No
 
 
 @pytest.mark.e2e
-def test_a_secure_run_with_hosts_and_a_recorder(tmp_path: Path, no_leftovers: None) -> None:
+@pytest.mark.parametrize("wire", ["per-agent", "per-host"])
+def test_a_secure_run_with_hosts_and_a_recorder(tmp_path: Path, no_leftovers: None,
+                                                wire: str) -> None:
+    """Hosts of two agents: per-agent keys, or (per-host wire) the host's own keys."""
     doc = small(duration=2.0)
     path, out = tmp_path / "s.yaml", tmp_path / "run"
     path.write_text(yaml.safe_dump(doc))
     result = tether("run", str(path), "--out", str(out), "-q", "--secure",
-                    "--agents-per-process", "2")
+                    "--agents-per-process", "2", "--wire", wire)
     assert result.returncode == 0, result.stderr
     assert_same_trajectory(out, doc)
     logs = sorted(p.name for p in (out / "logs").iterdir())

@@ -60,8 +60,7 @@ class SecureBus:
         members = [Member(ORCHESTRATOR, "orchestrator")]
         for spec in specs:
             if spec.agents:  # the host id exists in the per-host wire mode only
-                members.append(Member(spec.name, "agent", spec.agents,
-                                      getattr(spec, "host", None)))
+                members.append(Member(spec.name, "agent", spec.agents, spec.host))
             elif spec.name in ("world", "recorder"):
                 members.append(Member(spec.name, spec.name))  # type: ignore[arg-type]
             else:
