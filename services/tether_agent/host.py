@@ -16,11 +16,12 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
-from tether_bus.codec import WireError, command_message, decode, pack, reading_from
+from tether_bus.codec import WireError, command_message, decode, pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
+from tether_bus.fastpath import reading_of
 from tether_bus.hostwire import batch_from, host_command_message
 from tether_core.controllers import Controller, make_batch_controller, make_controllers
-from tether_schemas.wire import EventMsg, HostSensorMsg, SensorMsg
+from tether_schemas.wire import EventMsg, HostSensorMsg
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -41,7 +42,7 @@ class HostedAgent:
     def on_sensor(self, sample: Any) -> None:
         """A reading on our own sensor key (zenoh's thread): answer it."""
         try:
-            reading = reading_from(decode(sample.payload.to_bytes(), SensorMsg))
+            reading = reading_of(sample.payload.to_bytes())
         except WireError:
             return  # garbage on our own sensor key: ignore it, keep going
         self.publisher.put(pack(command_message(self.controller.step(reading))))

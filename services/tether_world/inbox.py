@@ -14,10 +14,11 @@ import time
 from collections import Counter
 
 from tether_bus import keys
-from tether_bus.codec import WireError, command_from, decode
+from tether_bus.codec import WireError, decode
+from tether_bus.fastpath import command_of
 from tether_bus.hostwire import commands_from
 from tether_core.controllers import Command
-from tether_schemas.wire import CommandMsg, HostCommandMsg
+from tether_schemas.wire import HostCommandMsg
 
 MAX_KEY_IN_EVENT = 200
 
@@ -62,7 +63,7 @@ class CommandInbox:
             self._drop(key, "unknown_agent")
             return
         try:
-            command = command_from(decode(payload, CommandMsg))
+            command = command_of(payload)
         except WireError:
             self._drop(key, "malformed")
             return
