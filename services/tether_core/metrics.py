@@ -91,10 +91,18 @@ def min_pair_distance(positions: FloatArray, close: tuple[np.ndarray, np.ndarray
     return float(d[:, 1].min())
 
 
-def min_obstacle_distance(positions: FloatArray, obstacles: FloatArray) -> float:
-    """Smallest agent-obstacle distance (inf without obstacles)."""
+def min_obstacle_distance(positions: FloatArray, obstacles: FloatArray,
+                          close: tuple[np.ndarray, np.ndarray] | None = None) -> float:
+    """Smallest agent-obstacle distance (inf without obstacles).
+
+    ``close``: (agent, obstacle) pairs known to hold every pair within some radius
+    (the sensor's); if there is any, the nearest pair is among them.
+    """
     if len(obstacles) == 0:
         return float("inf")
+    if close is not None and len(close[0]):
+        agent, k = close
+        return float(norms(obstacles[k] - positions[agent]).min())
     if len(positions) * len(obstacles) <= DENSE_MAX * 64:
         rel = obstacles[None, :, :] - positions[:, None, :]
         return float(np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2).min())

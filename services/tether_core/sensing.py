@@ -108,21 +108,24 @@ class SensorModel:
         return self.read_batch(tick, t, pose, pairs).readings(self.agent_ids)
 
     def read_batch(self, tick: int, t: float, pose: FloatArray, pairs: Pairs | None = None,
-                   ) -> BatchReading:
-        """The same readings as :meth:`read`, as one batch of flat arrays."""
+                   obstacles: Pairs | None = None) -> BatchReading:
+        """The same readings as :meth:`read`, as one batch of flat arrays.
+
+        ``obstacles`` may pass in :meth:`obstacle_pairs` of the same state.
+        """
         from tether_core.batch import BatchReading  # it builds on SensorReading, defined here
 
         positions = np.ascontiguousarray(pose[:, :2])
         n = len(positions)
         pi, pj = self.neighbor_pairs(positions) if pairs is None else pairs
-        agent, k = self._obstacle_pairs(positions)
+        agent, k = self.obstacle_pairs(positions) if obstacles is None else obstacles
         everyone = np.arange(n + 1)
         informed = np.array(self.informed, dtype=bool)
         return BatchReading(
             tick=tick, t=t, agents=np.arange(n, dtype=np.intp),
             starts=np.searchsorted(pi, everyone).astype(np.intp), neighbor=pj.astype(np.intp),
             neighbor_rel=positions[pj] - positions[pi],
-            neighbor_heading=wrap_angles(pose[pj, 2] - pose[pi, 2]),
+            neighbor_heading=self._relative_headings(pose, pi, pj),
             obstacle_starts=np.searchsorted(agent, everyone).astype(np.intp),
             obstacle_rel=self.obstacles[k] - positions[agent],
             boundary=self._boundary_vectors(positions),
@@ -130,6 +133,14 @@ class SensorModel:
             informed=informed,
             position=np.where(informed[:, None], positions, 0.0),
         )
+
+    @staticmethod
+    def _relative_headings(pose: FloatArray, pi: np.ndarray, pj: np.ndarray) -> FloatArray:
+        """wrap(theta_j - theta_i); exactly 0.0 when every heading is 0 (single
+        integrators), as wrap_angles(0.0) is, without computing it per pair."""
+        if not np.any(pose[:, 2]):
+            return np.zeros(len(pi))
+        return wrap_angles(pose[pj, 2] - pose[pi, 2])
 
     def _boundary_vectors(self, positions: FloatArray) -> FloatArray:
         """Nearest boundary point minus position; at the exact centre, +x by convention."""
@@ -140,7 +151,7 @@ class SensorModel:
         out[centre] = (self.workspace_radius, 0.0)
         return out
 
-    def _obstacle_pairs(self, positions: FloatArray) -> Pairs:
+    def obstacle_pairs(self, positions: FloatArray) -> Pairs:
         """(agent, obstacle) pairs within R_s, sorted by agent then obstacle."""
         if len(self.obstacles) == 0:
             return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)

@@ -75,7 +75,7 @@ class Simulation:
         self.phis: list[FloatArray] = []
         self.task_error = task_error_for(scenario)
         self.series = MetricSeries()
-        self._pairs = self.sensor.neighbor_pairs(self.pose[:, :2])
+        self._scan()
         self.watched = self._watched_edges()
         self.edge_up = np.ones(len(self.watched), dtype=bool)
         self.broken_ever = np.zeros(len(self.watched), dtype=bool)
@@ -96,11 +96,12 @@ class Simulation:
 
     def readings(self) -> list[SensorReading]:
         """Every agent's reading of the current state."""
-        return self.sensor.read(self.tick, self.t, self.pose, pairs=self._pairs)
+        return self.read_batch().readings(self.agent_ids)
 
     def read_batch(self) -> BatchReading:
         """The same readings as one batch of flat arrays (for batched controllers)."""
-        return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=self._pairs)
+        return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=self._pairs,
+                                      obstacles=self._obstacle_pairs)
 
     def step(self, control: FloatArray, phi: FloatArray | None = None) -> list[Event]:
         """Apply tick k's commands (N, 2) in agent order; return the events of state k+1."""
@@ -126,7 +127,13 @@ class Simulation:
         self.phis.append(np.full(self.n, np.nan) if phi is None else np.asarray(phi, float))
         self.poses.append(self.pose)
         self.tick += 1
-        self._pairs = self.sensor.neighbor_pairs(self.pose[:, :2])
+        self._scan()
+
+    def _scan(self) -> None:
+        """Who sees whom, and which obstacles, in the current state (once per state)."""
+        positions = np.ascontiguousarray(self.pose[:, :2])
+        self._pairs = self.sensor.neighbor_pairs(positions)
+        self._obstacle_pairs = self.sensor.obstacle_pairs(positions)
 
 
     def _watched_edges(self) -> np.ndarray:
@@ -162,7 +169,8 @@ class Simulation:
             fiedler=fiedler,
             connected=float(connected),
             min_pair_distance=min_pair_distance(pos, self._pairs),
-            min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles),
+            min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles,
+                                                        self._obstacle_pairs),
             min_boundary_distance=float(self.sensor.workspace_radius - norms(pos).max()),
             error=self.task_error.error(self.pose),
             heading_error=float(np.abs(heading).max()) if len(heading) else 0.0,
