@@ -1,0 +1,56 @@
+"""The benchmark suite's parts work (a smoke test; the figures come from bench/suite.py)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+from report import markdown, plot  # noqa: E402
+from suite import machine, plan  # noqa: E402
+
+
+def measure(spec: dict) -> dict:  # type: ignore[type-arg]
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "measure.py"), json.dumps(spec)],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+@pytest.mark.e2e
+def test_measurements_and_report(tmp_path: Path) -> None:
+    grid = {"task": "formation", "n": 12, "duration": 1.0, "per_process": 4}
+    rows = []
+    for group, spec in [
+        ("scale", {"kind": "bare", **grid, "wire": "per-host", "recorder": True}),
+        ("scale", {"kind": "run", "mode": "distributed", **grid, "wire": "per-host",
+                   "recorder": True}),
+        ("scale", {"kind": "run", "mode": "inprocess", **grid}),
+        ("sensing", {"kind": "sensing", **grid, "repeat": 1}),
+    ]:
+        row = measure(spec) | {"group": group, "spec": spec}
+        rows.append(row)
+    bare, run, inproc, sensing = rows
+    assert bare["rate"] > 0 and run["rate"] > 0 and inproc["rate"] > 0
+    assert run["ticks"] == 10 and run["connected"] is True
+    assert {"world", "recorder", "host-a0-a3"} <= set(run["peak_mb"])
+    assert sensing["tree_ms"] > 0 and sensing["all_pairs_ms"] > 0
+    results = {"machine": machine(), "hosts": 3, "quick": True, "command": "test",
+               "when": "now", "rows": rows}
+    table = markdown(results)
+    assert "| 12 |" in table and "Machine:" in table
+    plot(results, tmp_path / "rate.png")
+    assert (tmp_path / "rate.png").stat().st_size > 1000
+
+
+def test_the_plan_covers_every_figure() -> None:
+    steps = plan([20, 1000], 4, [10000], quick=False)
+    groups = {g for g, _ in steps}
+    assert groups == {"uf", "scale", "big", "sensing", "memory"}
+    per_host = [s for g, s in steps if s.get("wire") == "per-host" and s.get("n") == 1000]
+    assert all(s["per_process"] == 250 for s in per_host)
