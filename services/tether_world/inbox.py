@@ -153,6 +153,11 @@ class CommandInbox:
             self._drops.clear()
             return out
 
+    def drop(self, key: str, reason: str) -> None:
+        """Count a sample the world refused on another of its keys (world/control, events):
+        it is reported with the dropped commands (any thread)."""
+        self._drop(key, reason)
+
     def _drop(self, key: str, reason: str) -> None:
         with self._cond:
             self._drop_locked(key, reason)

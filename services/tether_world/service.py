@@ -78,6 +78,7 @@ class World:
         try:
             msg = decode(sample.payload.to_bytes(), ControlMsg)
         except WireError:
+            self.inbox.drop(str(sample.key_expr), "malformed")
             return
         if msg.kind == "stop":
             self.inbox.request_stop(msg.reason or "stop requested")
@@ -90,8 +91,8 @@ class World:
         import zenoh
 
         parsed = keys.parse_alive(self.run_id, str(sample.key_expr))
-        if parsed is None or parsed[0] != "agent":
-            return
+        if parsed is None or parsed[0] != "agent" or parsed[1] not in self.inbox.index:
+            return  # (a token of a peer that is not an agent of the run is not an event)
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._alive_changed:
             (self._alive.add if alive else self._alive.discard)(parsed[1])
@@ -114,6 +115,7 @@ class World:
         try:
             event = decode(sample.payload.to_bytes(), EventMsg)
         except WireError:
+            self.inbox.drop(str(sample.key_expr), "malformed")
             return
         self.run.event(event.model_dump())
 
