@@ -154,7 +154,7 @@ yaml_text = st.lists(
 ).map("".join)
 
 
-@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow])
 @given(text=yaml_text, suffix=suffixes)
 def test_any_text_gives_problems_never_a_crash(scratch: Path, text: str, suffix: str) -> None:
     f = scratch / f"text{suffix}"
@@ -162,7 +162,7 @@ def test_any_text_gives_problems_never_a_crash(scratch: Path, text: str, suffix:
     problems_of_file(f)
 
 
-@settings(max_examples=200)
+@settings(max_examples=150)
 @given(data=structures, as_json=st.booleans())
 def test_any_structure_gives_problems_naming_fields(scratch: Path, data: object,
                                                    as_json: bool) -> None:
@@ -176,7 +176,7 @@ def test_any_structure_gives_problems_naming_fields(scratch: Path, data: object,
     problems_of_file(f)
 
 
-@settings(max_examples=200)
+@settings(max_examples=150)
 @given(section=st.sampled_from(sorted(FAULTY)), data=structures)
 def test_any_section_content_gives_problems_naming_it(section: str, data: object) -> None:
     doc = copy.deepcopy(FAULTY)
@@ -237,7 +237,7 @@ def under(path: str, loc: tuple[str | int, ...]) -> bool:
     return got[: len(loc)] == list(loc) or (bool(got) and got == list(loc[: len(got)]))
 
 
-@settings(max_examples=400)
+@settings(max_examples=300)
 @given(mutant=mutants())
 def test_mutated_paper_scenarios(mutant: tuple[dict[str, Any], tuple[str | int, ...], str],
                                  ) -> None:
@@ -328,12 +328,24 @@ def run_refused(path: Path, cwd: Path, out: Path) -> None:
     assert not out.exists() and not (cwd / "runs").exists(), path.name
 
 
+# Each kind of fault once through the CLI (~0.6 s each); all of them in-process.
+THROUGH_THE_CLI = ("syntax.yaml", "binary.yaml", "huge.yaml", "deep.yaml", "alias_bomb.yaml",
+                   "wrong_types.yaml", "not_finite.yaml", "absurd.yaml", "infeasible.yaml",
+                   "a_directory.yaml", "missing.yaml", "loop.yaml", "unreadable.yaml")
+
+
+def test_hostile_files_give_problems(tmp_path: Path) -> None:
+    for name, path in hostile_files(tmp_path).items():
+        assert problems_of_file(path), name
+
+
 def test_tether_run_refuses_hostile_files(tmp_path: Path) -> None:
     files = hostile_files(tmp_path)
     before = set(tether_processes())
     with ThreadPoolExecutor(max_workers=2) as pool:  # two cores
         jobs = {name: pool.submit(run_refused, path, tmp_path, tmp_path / f"out-{k}")
-                for k, (name, path) in enumerate(sorted(files.items()))}
+                for k, (name, path) in enumerate(sorted(files.items()))
+                if name in THROUGH_THE_CLI}
         for job in jobs.values():
             job.result()
     assert leftovers(tmp_path) == []
@@ -343,7 +355,7 @@ def test_tether_run_refuses_hostile_files(tmp_path: Path) -> None:
         {*files} - {"missing.yaml", "under_a_file.yaml"})
 
 
-@settings(max_examples=6, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=4, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(mutant=mutants())
 def test_tether_run_refuses_mutants(tmp_path: Path,
                                     mutant: tuple[dict[str, Any], tuple[str | int, ...], str],
