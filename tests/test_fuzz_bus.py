@@ -12,6 +12,7 @@ import threading
 from typing import Any
 
 import msgpack
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -19,7 +20,17 @@ from pydantic import BaseModel
 
 from tether_bus import keys
 from tether_bus.codec import MAX_PAYLOAD, WireError, decode, pack
-from tether_schemas.wire import CommandMsg, ControlMsg, EventMsg, SensorMsg, StateMsg
+from tether_bus.hostwire import batch_from, commands_from, host_sensor_message
+from tether_core.batch import BatchReading
+from tether_schemas.wire import (
+    CommandMsg,
+    ControlMsg,
+    EventMsg,
+    HostCommandMsg,
+    HostSensorMsg,
+    SensorMsg,
+    StateMsg,
+)
 from tether_world.inbox import CommandInbox
 
 MODELS: list[type[BaseModel]] = [CommandMsg, SensorMsg, StateMsg, EventMsg, ControlMsg]
@@ -90,6 +101,59 @@ def test_any_msgpack_is_a_message_or_a_wire_error(data: object, model: type[Base
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.__name__)
 def test_pathological_payloads(payload: bytes, model: type[BaseModel]) -> None:
     assert check_decoded(payload, model) is None
+
+
+# -- per-host messages (--wire per-host) ----------------------------------------------------
+
+blobs = st.binary(max_size=48) | st.sampled_from(
+    [struct.pack("<d", math.nan) * 2, struct.pack("<q", -1), struct.pack("<q", 2**62), b""])
+
+
+@settings(max_examples=300)
+@given(data=structures | st.fixed_dictionaries({}, optional={
+    name: blobs | structures for name in HostSensorMsg.model_fields}).map(
+    lambda d: {**d, "kind": "host_sensor", "tick": 1, "t": 0.1}))
+def test_any_host_sensor_message_is_a_batch_or_a_wire_error(data: object) -> None:
+    payload = msgpack.packb(data, use_bin_type=True)
+    try:
+        batch = batch_from(decode(payload, HostSensorMsg), 8)
+    except WireError:
+        return
+    assert isinstance(batch, BatchReading) and len(batch.starts) == batch.n + 1
+
+
+@settings(max_examples=300)
+@given(data=structures | st.fixed_dictionaries({}, optional={
+    name: blobs | structures for name in ("agents", "control", "phi", "tick")}).map(
+    lambda d: {"kind": "host_command", "tick": 1, **d}))
+def test_any_host_command_message_is_commands_or_a_wire_error(data: object) -> None:
+    payload = msgpack.packb(data, use_bin_type=True)
+    try:
+        agents, control, phi = commands_from(decode(payload, HostCommandMsg))
+    except WireError:
+        return
+    assert control.shape == (len(agents), 2) and phi.shape == (len(agents),)
+    assert np.all(np.isfinite(control)) and np.all(np.isfinite(phi))
+
+
+@given(field=st.sampled_from(["neighbor_rel", "neighbor_heading", "obstacle_rel", "boundary",
+                              "heading", "position"]),
+       bad=st.sampled_from([math.nan, math.inf, -math.inf]), at=st.integers(0, 100))
+def test_a_host_reading_with_nan_is_a_wire_error(field: str, bad: float, at: int) -> None:
+    """As a SensorMsg with NaN is: a NaN reading would poison a controller's memory."""
+    batch = BatchReading(
+        tick=2, t=0.2, agents=np.array([0, 1]), starts=np.array([0, 1, 2]),
+        neighbor=np.array([1, 0]), neighbor_rel=np.ones((2, 2)), neighbor_heading=np.ones(2),
+        obstacle_starts=np.array([0, 1, 1]), obstacle_rel=np.ones((1, 2)),
+        boundary=np.ones((2, 2)), heading=np.zeros(2), informed=np.array([True, False]),
+        position=np.zeros((2, 2)))
+    values = getattr(batch, field).copy()
+    values.flat[at % values.size] = bad
+    message = host_sensor_message(batch)
+    message[field] = values.astype("<f8").tobytes()
+    assert batch_from(decode(pack(host_sensor_message(batch)), HostSensorMsg), 2).n == 2
+    with pytest.raises(WireError, match="not finite"):
+        batch_from(decode(pack(message), HostSensorMsg), 2)
 
 
 # -- valid messages round-trip exactly ---------------------------------------------------

@@ -51,16 +51,19 @@ def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
     if e and (neighbor.min() < 0 or neighbor.max() >= n_agents):
         raise WireError("not a HostSensorMsg: a neighbour index is out of range")
     informed = _array(msg.informed, np.dtype("u1"), "informed", (n,)).astype(bool)
+    values = {"neighbor_rel": _array(msg.neighbor_rel, _F8, "neighbor_rel", (e, 2)),
+              "neighbor_heading": _array(msg.neighbor_heading, _F8, "neighbor_heading", (e,)),
+              "obstacle_rel": _array(msg.obstacle_rel, _F8, "obstacle_rel", (m, 2)),
+              "boundary": _array(msg.boundary, _F8, "boundary", (n, 2)),
+              "heading": _array(msg.heading, _F8, "heading", (n,)),
+              "position": _array(msg.position, _F8, "position", (n, 2))}
+    for name, a in values.items():  # as SensorMsg's: NaN would poison a controller's memory
+        if not np.all(np.isfinite(a)):
+            raise WireError(f"not a HostSensorMsg: {name} is not finite")
     return BatchReading(
         tick=msg.tick, t=msg.t, agents=agents.astype(np.intp), starts=starts.astype(np.intp),
-        neighbor=neighbor.astype(np.intp),
-        neighbor_rel=_array(msg.neighbor_rel, _F8, "neighbor_rel", (e, 2)),
-        neighbor_heading=_array(msg.neighbor_heading, _F8, "neighbor_heading", (e,)),
-        obstacle_starts=ostarts.astype(np.intp),
-        obstacle_rel=_array(msg.obstacle_rel, _F8, "obstacle_rel", (m, 2)),
-        boundary=_array(msg.boundary, _F8, "boundary", (n, 2)),
-        heading=_array(msg.heading, _F8, "heading", (n,)), informed=informed,
-        position=_array(msg.position, _F8, "position", (n, 2)),
+        neighbor=neighbor.astype(np.intp), obstacle_starts=ostarts.astype(np.intp),
+        informed=informed, **values,
     )
 
 
