@@ -43,7 +43,7 @@ import json, sys, threading, time
 import msgpack, zenoh
 from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, open_session
-from tether_schemas.wire import StateMsg
+from tether_schemas.wire import SensorMsg, StateMsg
 
 endpoint, plan_file, stats_file, agents, stop_tick = sys.argv[1:6]
 agents, stop_tick = agents.split(","), int(stop_tick)
@@ -61,7 +61,20 @@ def on_state(sample):
         seen[run] = max(seen.get(run, 0), tick)
         changed.notify_all()
 
-sent = command = 0
+readings = {}  # agent -> its last few real readings (tick, payload), to replay
+
+def on_sensor(sample):
+    payload = sample.payload.to_bytes()
+    try:
+        tick = decode(payload, SensorMsg).tick
+    except WireError:
+        return
+    with changed:
+        last = readings.setdefault(str(sample.key_expr).split("/")[3], [])
+        last.append((tick, payload))
+        del last[:-4]
+
+sent = command = replayed = 0
 with open_session(ZenohOptions(listen=(endpoint,))) as s, \
         s.declare_subscriber("tether/*/world/state", on_state,
                              allowed_origin=zenoh.Locality.REMOTE):  # not our own garbage
@@ -70,6 +83,8 @@ with open_session(ZenohOptions(listen=(endpoint,))) as s, \
     run = next(iter(seen))
     tokens = [s.liveliness().declare_token(f"tether/{run}/{k}")
               for k in ("alive/agent/intruder", "alive/nobody/x", "alive/agent/r0/extra")]
+    sensors = s.declare_subscriber(f"tether/{run}/agents/*/sensor", on_sensor,
+                                   allowed_origin=zenoh.Locality.REMOTE)
     pubs = {}
     end, tick = time.monotonic() + 60, -2
     while time.monotonic() < end and sent < 20000:
@@ -83,6 +98,10 @@ with open_session(ZenohOptions(listen=(endpoint,))) as s, \
         if tick >= 2:  # passed ticks: stale by the time they land
             rows += [(f"agents/{a}/command", pack({"kind": "command", "tick": tick - 2,
                       "control": [0.1, 0.2], "phi": 0.5}), True) for a in agents]
+        with changed:  # real readings of passed ticks, replayed to their agents
+            old = [(a, p) for a, last in readings.items() for t, p in last if t <= tick - 2]
+        rows += [(f"agents/{a}/sensor", p, False) for a, p in old]
+        replayed += len(old)
         for key, payload, counts in rows:
             key = f"tether/{run}/{key}"
             if key not in pubs:
@@ -98,7 +117,8 @@ with open_session(ZenohOptions(listen=(endpoint,))) as s, \
     command += 1
     for t in tokens:
         t.undeclare()
-    json.dump({"run": run, "sent": sent, "command": command, "last": seen[run]},
+    json.dump({"run": run, "sent": sent, "command": command, "last": seen[run],
+               "replayed": replayed},
               open(stats_file, "w"))
 '''
 
@@ -213,6 +233,7 @@ def test_garbage_on_every_key_changes_nothing(tmp_path: Path) -> None:
     assert run.returncode == 0, run.stderr
     sent = json.loads(stats.read_text())
     assert sent["command"] >= 1000 and sent["sent"] > sent["command"], sent
+    assert sent["replayed"] >= 20, sent
 
     assert_same_trajectory(out, doc)
     metrics = json.loads((out / "metrics.json").read_text())

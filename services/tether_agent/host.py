@@ -38,6 +38,7 @@ class HostedAgent:
         self.ident = ident
         self.controller = controller
         self.publisher = publisher
+        self.last_tick = -1
 
     def on_sensor(self, sample: Any) -> None:
         """A reading on our own sensor key (zenoh's thread): answer it."""
@@ -45,6 +46,11 @@ class HostedAgent:
             reading = reading_of(sample.payload.to_bytes())
         except WireError:
             return  # garbage on our own sensor key: ignore it, keep going
+        if reading.tick <= self.last_tick:
+            # The world's ticks only increase: this is a replay, and stepping on it would
+            # overwrite the controller's memory of the previous tick.
+            return
+        self.last_tick = reading.tick
         self.publisher.put(pack(command_message(self.controller.step(reading))))
 
 
@@ -63,6 +69,7 @@ class BatchedHost:
         controllers = make_controllers(scenario, [scenario.agent_ids[k] for k in self.agents])
         self.controller = make_batch_controller(scenario, self.agents, controllers)
         self.publisher = publisher
+        self.last_tick = -1
 
     def on_sensor(self, sample: Any) -> None:
         try:
@@ -71,6 +78,9 @@ class BatchedHost:
             return
         if not set(batch.agents.tolist()) <= self.mine:
             return  # not our agents: never compute for anybody else
+        if batch.tick <= self.last_tick:
+            return  # a replay (see HostedAgent.on_sensor)
+        self.last_tick = batch.tick
         control, phi = self.controller.step(batch)
         self.publisher.put(pack(host_command_message(batch.tick, batch.agents, control, phi)))
 
