@@ -11,8 +11,9 @@
    finish the run directory (stop with a reason), give the recorder time to log
    the end, then stop every process.
 
-The recorder never holds the run back: its death is a warning, not a reason to
-stop, and the world does not wait for it (it is only a subscriber).
+The recorder never holds the run back: its death is not a reason to stop, and
+the world does not wait for it (it is only a subscriber); the supervisor
+restarts it, and it catches up from the world's history.
 """
 
 from __future__ import annotations
@@ -262,6 +263,7 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
                 control.put(pack({"kind": "stop", "reason": reason}))
             if children.wait(world, timeout=max(10.0, scenario.lockstep.deadline * 2)) is None:
                 raise SimulationError("The world service did not finish the run in time.")
+            supervisor.after_run(watch.tick)  # a recorder awaiting its restart starts now
         except KeyboardInterrupt:
             control.put(pack({"kind": "stop", "reason": "interrupted (Ctrl-C)"}))
             children.wait(world, timeout=10.0)
@@ -322,7 +324,8 @@ def _check_router(children: Children) -> None:
 
 
 def _child(children: Children, name: str) -> Child | None:
-    return next((c for c in children.children if c.name == name), None)
+    """The latest process of that name (a restarted one replaces the dead one)."""
+    return next((c for c in reversed(children.children) if c.name == name), None)
 
 
 def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Watch,
@@ -340,8 +343,18 @@ def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Wat
             f"run; it is stopped now and its file closed (see {child.log}).")
     elif code != 0:
         say(_death_message(child, "during the run") + " The recording may be incomplete.")
+    _say_restarts(children, child, say)
     for line in _recorder_notes(child):
         say(line)
+
+
+def _say_restarts(children: Children, last: Child, say: Say) -> None:
+    dead = [c for c in children.children if c.name == RECORDER and c is not last]
+    if dead:  # their logs were overwritten by the restarted one: no tail to show
+        code = dead[0].exited() or 0
+        how = f"was killed by signal {-code}" if code < 0 else f"exited ({code})"
+        say(f"The recorder process {how} during the run; restarted {len(dead)} time(s), "
+            "it wrote the recording again from the world's history.")
 
 
 def _recorder_notes(child: Child) -> list[str]:
@@ -372,7 +385,8 @@ def _process_fault_counts(path: Path) -> dict[str, int]:
             event = json.loads(line)
             kind = event.get("kind")
             key = {"fault_injected": str(event.get("fault")), "agent_died": "agent_deaths",
-                   "agent_restarted": "agent_restarts"}.get(kind or "")
+                   "agent_restarted": "agent_restarts", "recorder_died": "recorder_deaths",
+                   "recorder_restarted": "recorder_restarts"}.get(kind or "")
             if key:
                 counts[key] = counts.get(key, 0) + 1
     return counts

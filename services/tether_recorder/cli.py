@@ -75,4 +75,5 @@ def _live(args: argparse.Namespace, viewer: ViewerOptions) -> int:
         return EXIT_BAD_INPUT
     service_setup()
     log_dir = args.out / "logs" if args.out is not None else None
-    return record(scenario, args.run, rrd, ZenohOptions.from_args(args), viewer, log_dir)
+    return record(scenario, args.run, rrd, ZenohOptions.from_args(args), viewer, log_dir,
+                  run_dir=args.out)

@@ -1,11 +1,22 @@
 """`tether recorder`: subscribe to a run's world state and events, stream them to Rerun.
 
 It never holds the world back. The zenoh callbacks only append the raw payload
-to an unbounded deque; a worker thread decodes and logs, taking whatever has
-queued up at once (a recorder that fell behind catches up in batches). It runs
-at a lower CPU priority than the world and the agents. If it falls behind, the
-queue grows and the world goes on; if it dies or is restarted, the world goes
-on too (the run directory's data is the world's).
+to a deque; a worker thread decodes and logs, taking whatever has queued up at
+once (a recorder that fell behind catches up in batches). It runs at a lower
+CPU priority than the world and the agents. If it falls behind, the queue
+grows up to MAX_QUEUE_BYTES of states, then live states are dropped and the
+worker takes the missing ticks from the world's history instead (memory stays
+flat however long the run); if it dies or is restarted, the world goes on too
+(the run directory's data is the world's).
+
+Catch-up (tether_recorder.catchup): subscribed first, the worker asks the
+world's history (``world/history``) for every state it has and every recorded
+event, logs them, then goes on with the live queue; a live state that is not
+the next tick makes it fetch the ticks in between. Each tick is logged once
+(states at or below the last logged tick are skipped), and live events that the
+history already gave are skipped for DEDUPE_GRACE. With no world to answer and
+a finished run directory of this run, it records from that directory. So a
+recorder started late, or restarted after a crash, writes the whole run.
 
 Lifecycle: sinks and the static scene first; then the subscribers; then the
 liveliness token ``alive/recorder/recorder`` (whoever sees it knows state 0
@@ -29,6 +40,7 @@ from pydantic import BaseModel
 from tether_bus import keys
 from tether_bus.codec import WireError, decode
 from tether_bus.config import ZenohOptions, open_session
+from tether_recorder.catchup import CatchUp, HistoryClient, event_key, plain
 from tether_recorder.frames import FrameLogger
 from tether_recorder.options import ViewerOptions
 from tether_recorder.scene import Scene
@@ -49,6 +61,11 @@ GONE_GRACE = 1.0
 # call per tick (and Rerun sends to viewers every 200 ms anyway).
 MAX_BATCH = 200
 BATCH_INTERVAL = 0.2
+# Live states queued beyond this are dropped (and later fetched from the world's history),
+# and a batch takes at most MAX_BATCH_BYTES: the recorder's memory does not grow with the
+# run, whatever the number of agents.
+MAX_QUEUE_BYTES = 64 * 1024 * 1024
+MAX_BATCH_BYTES = 8 * 1024 * 1024
 
 
 def new_recording(run_id: str, scene: Scene) -> tuple[Any, Any]:
@@ -63,13 +80,21 @@ def new_recording(run_id: str, scene: Scene) -> tuple[Any, Any]:
     return rec, default_blueprint(scene)
 
 
-class Recorder:
+class Recorder(CatchUp):
     """The queue between zenoh's threads and the logging worker."""
 
-    def __init__(self, run_id: str, logger: FrameLogger) -> None:
+    def __init__(self, run_id: str, logger: FrameLogger, run_dir: Path | None = None) -> None:
         self.run_id = run_id
         self.logger = logger
+        self.run_dir = run_dir  # for a run that finished before we came
+        self.history: HistoryClient | None = None  # set once the session is open
         self.queue: collections.deque[tuple[str, bytes]] = collections.deque()
+        self.bytes_in = 0  # of queued states; written by on_state only
+        self.bytes_out = 0  # written by the worker only
+        self.dropped = 0
+        self.from_history = 0
+        self.seen: collections.Counter[tuple[int, str]] = collections.Counter()
+        self.caught_up: str = ""
         self.wake = threading.Event()
         self.done = threading.Event()
         self.stopping = False
@@ -84,7 +109,12 @@ class Recorder:
 
     # -- zenoh threads: append and return ---------------------------------------------------
     def on_state(self, sample: Any) -> None:
-        self.queue.append(("state", sample.payload.to_bytes()))
+        payload = sample.payload.to_bytes()
+        if self.history is not None and self.bytes_in - self.bytes_out > MAX_QUEUE_BYTES:
+            self.dropped += 1  # the worker fetches it from the history when it gets there
+            return
+        self.bytes_in += len(payload)
+        self.queue.append(("state", payload))
         self.wake.set()
 
     def on_event(self, sample: Any) -> None:
@@ -108,6 +138,8 @@ class Recorder:
         does not use is the world's and the agents' (on a 2-core machine, logging the
         UF run tick by tick cost the world ~20% of its ticks/s).
         """
+        if self.history is not None:
+            self.catch_up()
         while not self.stopping and not self.done.is_set():
             items = self._take()
             if not items:
@@ -134,14 +166,39 @@ class Recorder:
 
     def _take(self) -> list[tuple[str, bytes]]:
         items: list[tuple[str, bytes]] = []
-        while self.queue and len(items) < MAX_BATCH:
-            items.append(self.queue.popleft())
+        taken = 0
+        while self.queue and len(items) < MAX_BATCH and taken < MAX_BATCH_BYTES:
+            item = self.queue.popleft()
+            if item[0] == "state":
+                taken += len(item[1])
+            items.append(item)
+        self.bytes_out += taken
         return items
 
+    # -- logging ------------------------------------------------------------------------
     def _log_states(self, states: list[StateMsg]) -> None:
+        """Live states: skip ticks already logged; fetch the ones missing before a state."""
+        fresh: list[StateMsg] = []
+        for state in states:
+            top = fresh[-1].tick if fresh else self.last_tick
+            if state.tick <= top:
+                continue
+            if state.tick > top + 1 and self.history is not None:
+                self._emit(fresh)
+                fresh = []
+                self._fill(self.last_tick + 1, state.tick - 1)
+                if self.last_tick + 1 < state.tick:
+                    print(f"recorder: ticks {self.last_tick + 1}-{state.tick - 1} are missing "
+                          "(the world's history did not give them)", flush=True)
+            fresh.append(state)
+        self._emit(fresh)
+
+    def _emit(self, states: list[StateMsg]) -> None:
+        """Log states above the last logged tick, in order."""
+        states = [s for s in states if s.tick > self.last_tick]
         if states:
             self.logger.log_states(states)
-            self.last_tick = max(self.last_tick, max(s.tick for s in states))
+            self.last_tick = states[-1].tick
 
     def _decode(self, kind: str, payload: bytes, model: type[M]) -> M | None:
         try:
@@ -157,9 +214,20 @@ class Recorder:
         if kind == "world_gone":
             self.gone_at = time.monotonic()
             return
+        if kind == "dedupe_end":
+            self.seen.clear()
+            return
         event = self._decode(kind, payload, EventMsg)
         if event is None:
             return
+        event = plain(event)
+        key = event_key(event)
+        if self.seen[key] > 0:  # the history gave it already
+            self.seen[key] -= 1
+            return
+        self._log_event(event)
+
+    def _log_event(self, event: EventMsg) -> None:
         self.logger.log_event(event)
         if event.kind == "run_stop":
             self.stop_tick = event.tick
@@ -205,7 +273,7 @@ def _yield_cpu() -> None:
 
 def record(
     scenario: Scenario, run_id: str, rrd: Path, zenoh_options: ZenohOptions,
-    viewer: ViewerOptions, log_dir: Path | None = None,
+    viewer: ViewerOptions, log_dir: Path | None = None, run_dir: Path | None = None,
 ) -> int:
     """Run the recorder service until the run ends or SIGTERM; 0 when the file is valid."""
     from tether_recorder.scene import log_scene
@@ -224,9 +292,8 @@ def record(
     else:
         rec.send_blueprint(blueprint)
     log_scene(rec, scene)
-    recorder = Recorder(run_id, FrameLogger(rec, scene))
+    recorder = Recorder(run_id, FrameLogger(rec, scene), run_dir)
     worker = threading.Thread(target=recorder.work, name="recorder-worker", daemon=True)
-    worker.start()
     started = time.perf_counter()
     try:
         with open_session(zenoh_options) as session, \
@@ -234,6 +301,9 @@ def record(
                 session.declare_subscriber(keys.events(run_id), recorder.on_event), \
                 session.liveliness().declare_subscriber(keys.alive_all(run_id),
                                                         recorder.on_token):
+            # Subscribed first, then the history: no tick falls between the two.
+            recorder.history = HistoryClient(session, run_id)
+            worker.start()
             token = session.liveliness().declare_token(keys.alive(run_id, "recorder", "recorder"))
             try:
                 while not recorder.done.wait(0.5):  # interruptible: SIGTERM raises SystemExit
@@ -245,11 +315,15 @@ def record(
         raise
     finally:
         recorder.stop()
-        worker.join(timeout=5.0)
+        if worker.is_alive():
+            worker.join(timeout=5.0)
         wall = time.perf_counter() - started
         sinks.close()
+        extra = (f", {recorder.from_history} from the world's history"
+                 if recorder.from_history else "")
+        extra += f", {recorder.dropped} live states dropped" if recorder.dropped else ""
         print(f"recorder: {recorder.logger.ticks_logged} ticks logged in {wall:.2f} s "
-              f"(largest backlog {recorder.max_backlog}); {recorder.reason or 'ended'}",
+              f"(largest backlog {recorder.max_backlog}{extra}); {recorder.reason or 'ended'}",
               flush=True)
         if rrd.exists():
             print(f"recorder: recording saved to {rrd}", flush=True)

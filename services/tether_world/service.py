@@ -23,6 +23,7 @@ from tether_bus.codec import WireError, decode, pack, sensor_message
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_schemas.wire import ControlMsg, EventMsg
 from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
+from tether_world.history import History
 from tether_world.inbox import CommandInbox
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
@@ -208,6 +209,8 @@ def serve(
                                        allowed_origin=remote),
             session.liveliness().declare_subscriber(keys.alive_all(run_id), world.on_token,
                                                     history=True),
+            session.declare_queryable(keys.history(run_id),  # for late and restarted recorders
+                                      History(out, keys.history(run_id)).on_query),
         ):
             # Declared last: whoever sees this token knows our subscribers are in place.
             token = session.liveliness().declare_token(keys.alive(run_id, "world", "world"))

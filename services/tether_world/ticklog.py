@@ -89,11 +89,25 @@ def read_log(path: Path) -> TickRecords:
     head_end = raw.index(b"\n", len(MAGIC))
     header = json.loads(raw[len(MAGIC):head_end])
     ids, series = tuple(header["agent_ids"]), tuple(header["series"])
-    n, s = len(ids), len(series)
-    size = record_size(n, s)
+    size = record_size(len(ids), len(series))
     body = raw[head_end + 1:]
     count = len(body) // size
-    rec = np.frombuffer(body[: count * size], dtype=np.float64).reshape(count, size // 8)
+    _, t, pose, control, phi, columns = fields(body[: count * size], len(ids), len(series))
+    return TickRecords(
+        agent_ids=ids,
+        t=t.copy(),
+        pose=pose.copy(),
+        control=control[1:].copy(),
+        phi=phi[1:].copy(),
+        series={name: columns[:, j].copy() for j, name in enumerate(series)},
+    )
+
+
+def fields(body: bytes, n: int, series: int) -> tuple[FloatArray, ...]:
+    """Views of whole records' fields: tick, t (T,), pose (T, N, 3), control (T, N, 2),
+    phi (T, N), series (T, S); control and phi of state 0 are NaN."""
+    rec = np.frombuffer(body, dtype=np.float64).reshape(-1, record_size(n, series) // 8)
+    count = len(rec)
     k = 2
     pose = rec[:, k:k + 3 * n].reshape(count, n, 3)
     k += 3 * n
@@ -101,11 +115,4 @@ def read_log(path: Path) -> TickRecords:
     k += 2 * n
     phi = rec[:, k:k + n]
     k += n
-    return TickRecords(
-        agent_ids=ids,
-        t=rec[:, 1].copy(),
-        pose=pose.copy(),
-        control=control[1:].copy(),
-        phi=phi[1:].copy(),
-        series={name: rec[:, k + j].copy() for j, name in enumerate(series)},
-    )
+    return rec[:, 0], rec[:, 1], pose, control, phi, rec[:, k:k + series]
