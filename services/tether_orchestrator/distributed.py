@@ -103,6 +103,7 @@ def run_distributed(
     recorder: ViewerOptions | None = None,
     say: Say | None = None,
     secure: bool = False,
+    wire: str = "per-agent",
 ) -> RunOutcome:
     """Run ``scenario`` as services; the world writes ``run``'s data.
 
@@ -135,7 +136,8 @@ def run_distributed(
         fork = children.can_fork()
         specs = service_specs(scenario, run_id, Path(scenario_file), run.path,
                               world_opts, child_opts, agents_per_process, recorder,
-                              None if bus is None else bus.options)
+                              None if bus is None else bus.options,
+                              per_host_wire=wire == "per-host")
         if bus is not None:  # first: the others retry until it listens
             specs.insert(0, bus.router_spec(specs, startup_timeout))
         for spec in specs:
@@ -172,6 +174,7 @@ class ServiceSpec:
     argv: list[str]
     target: Callable[[], int]
     agents: tuple[str, ...] = ()  # the agents it hosts (none for the world, the recorder)
+    host: str | None = None  # its host id in the per-host wire mode
 
 
 def service_specs(
@@ -179,6 +182,7 @@ def service_specs(
     world_opts: ZenohOptions, child_opts: ZenohOptions, per_process: int,
     recorder: ViewerOptions | None = None,
     options_of: Callable[[str], ZenohOptions] | None = None,
+    per_host_wire: bool = False,
 ) -> list[ServiceSpec]:
     """The recorder (if any) first, so that it is subscribed before state 0 exists; then
     the world; then the agent processes (one agent each, or hosts). ``options_of``: each
@@ -195,30 +199,38 @@ def service_specs(
     specs.append(ServiceSpec(
         "world",
         tether_command("world", "--run", run_id, "--scenario", str(scenario_file),
-                       "--out", str(out), *world_opts.argv()),
-        lambda: _world_target(scenario, run_id, out, world_opts),
+                       "--out", str(out), *world_opts.argv(),
+                       *(["--agents-per-host", str(per_process)] if per_host_wire else [])),
+        lambda: _world_target(scenario, run_id, out, world_opts,
+                              per_process if per_host_wire else 0),
     ))
-    for ids in agent_groups(scenario.agent_ids, per_process):
+    for g, ids in enumerate(agent_groups(scenario.agent_ids, per_process)):
         name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
         which = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
+        host = f"h{g}" if per_host_wire else None  # tether_world.service.host_groups' ids
+        if host is not None:
+            which = ["agents", "--ids", *ids, "--host", host]
         opts = child_opts if options_of is None else options_of(name)
         specs.append(ServiceSpec(
             name,
             tether_command(*which, "--run", run_id, "--scenario", str(scenario_file),
                            *opts.argv()),
-            lambda ids=ids, opts=opts: _host_target(  # type: ignore[misc]
-                scenario, run_id, ids, opts),
+            lambda ids=ids, opts=opts, host=host: _host_target(  # type: ignore[misc]
+                scenario, run_id, ids, opts, host),
             tuple(ids),
+            host,
         ))
     return specs
 
 
-def _world_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions) -> int:
+def _world_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions,
+                  per_host: int = 0) -> int:
     from tether_bus.process import service_setup
     from tether_world.service import serve
 
     service_setup()
-    return 0 if serve(scenario, run_id, out, opts).status == "completed" else 1
+    outcome = serve(scenario, run_id, out, opts, per_host=per_host)
+    return 0 if outcome.status == "completed" else 1
 
 
 def _recorder_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions,
@@ -230,12 +242,13 @@ def _recorder_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOpti
     return record(scenario, run_id, out / "recording.rrd", opts, viewer, out / "logs")
 
 
-def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOptions) -> int:
+def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOptions,
+                 host: str | None = None) -> int:
     from tether_agent.host import run_host
     from tether_bus.process import service_setup
 
     service_setup()
-    run_host(scenario, run_id, ids, opts)
+    run_host(scenario, run_id, ids, opts, host=host)
     return 0
 
 

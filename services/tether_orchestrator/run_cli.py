@@ -62,6 +62,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "command and read only its own sensor (not with --inprocess, --attach or the "
              "zenoh flags)",
     )
+    parser.add_argument(
+        "--wire", choices=("per-agent", "per-host"), default="per-agent",
+        help="per-agent (default): one sensor and one command message per agent and tick, "
+             "on the agent's own keys; per-host: with --agents-per-process N > 1, one message "
+             "each way per agent host and tick, holding each of its agents' own readings "
+             "(same results, far fewer messages for large swarms)",
+    )
     add_viewer_arguments(parser)
     add_zenoh_arguments(parser)
 
@@ -93,6 +100,10 @@ def main(args: argparse.Namespace) -> int:
         if problem:
             _say(err, problem)
             return EXIT_BAD_INPUT
+    if args.wire == "per-host" and (args.inprocess or args.attach):
+        _say(err, "--wire per-host: only for distributed runs that start their own agent "
+                  "hosts; drop --inprocess/--attach")
+        return EXIT_BAD_INPUT
     if args.attach or args.run or args.expect_recorder:
         return _attach_main(args, err)
     if args.agents_per_process < 1:
@@ -158,6 +169,7 @@ def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # typ
         recorder=viewer,
         say=say,
         secure=args.secure,
+        wire=args.wire,
     )
 
 

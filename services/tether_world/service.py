@@ -21,6 +21,9 @@ import numpy as np
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack, sensor_message
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
+from tether_bus.fastpath import sensor_payloads
+from tether_bus.hostwire import host_sensor_message
+from tether_core.batch import from_readings
 from tether_schemas.wire import ControlMsg, EventMsg
 from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
 from tether_world.history import History
@@ -30,6 +33,9 @@ from tether_world.simulation import Event, RunOutcome, Simulation, finish_metric
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
+
+
+HostGroup = tuple[str, int, int]  # host id, first agent index, end index
 
 
 def state_message(sim: Simulation) -> dict[str, Any]:
@@ -51,19 +57,25 @@ def state_message(sim: Simulation) -> dict[str, Any]:
 class World:
     """One run of the world service on an open zenoh session."""
 
-    def __init__(self, session: Any, scenario: Scenario, run_id: str, run: RunDirectory) -> None:
+    def __init__(self, session: Any, scenario: Scenario, run_id: str, run: RunDirectory,
+                 hosts: list[HostGroup] | None = None) -> None:
 
         self.scenario = scenario
         self.run_id = run_id
         self.run = run
         self.sim = Simulation(scenario)
-        self.inbox = CommandInbox(run_id, self.sim.agent_ids)
+        # --wire per-host: one reading message per host (id, first agent, end) and tick.
+        self.hosts = hosts or []
+        self.inbox = CommandInbox(run_id, self.sim.agent_ids,
+                                  {h: set(range(lo, hi)) for h, lo, hi in self.hosts})
         self.plan = FaultPlan(scenario)
         self.tick_faults = TickFaults()
         self.missed = 0
         self.last = np.zeros((self.sim.n, 2))  # the "hold" policy's memory
-        self.sensor_pubs = [fast_publisher(session, keys.sensor(run_id, a))
-                            for a in self.sim.agent_ids]
+        self.sensor_pubs = [] if self.hosts else [fast_publisher(session, keys.sensor(run_id, a))
+                                                  for a in self.sim.agent_ids]
+        self.host_pubs = [fast_publisher(session, keys.host_sensor(run_id, h))
+                          for h, _, _ in self.hosts]
         self.state_pub = fast_publisher(session, keys.state(run_id))
         self.events_pub = fast_publisher(session, keys.events(run_id))
         self._start = threading.Event()
@@ -74,6 +86,9 @@ class World:
     # -- bus callbacks (zenoh threads) -------------------------------------------------
     def on_command(self, sample: Any) -> None:
         self.inbox.offer(str(sample.key_expr), sample.payload.to_bytes())
+
+    def on_host_command(self, sample: Any) -> None:
+        self.inbox.offer_host(str(sample.key_expr), sample.payload.to_bytes())
 
     def on_control(self, sample: Any) -> None:
         try:
@@ -149,10 +164,31 @@ class World:
         for event in tf.events:
             self.emit(event)
         self.inbox.open(sim.tick, ignore=tf.no_reading | tf.command_lost)
-        readings = self.plan.readings(sim.readings(), tf)
-        for k, (reading, pub) in enumerate(zip(readings, self.sensor_pubs, strict=True)):
+        if self.hosts:
+            self._publish_batches(tf)
+            return
+        if self.plan.transparent:
+            payloads = sensor_payloads(sim.read_batch(), sim.agent_ids)
+        else:
+            payloads = [pack(sensor_message(r)) for r in self.plan.readings(sim.readings(), tf)]
+        for k, (payload, pub) in enumerate(zip(payloads, self.sensor_pubs, strict=True)):
             if k not in tf.no_reading:
-                pub.put(pack(sensor_message(reading)))
+                pub.put(payload)
+
+    def _publish_batches(self, tf: TickFaults) -> None:
+        """Per-host wire: each host gets its agents' readings (those the faults leave)."""
+        sim = self.sim
+        if self.plan.transparent:
+            batch = sim.read_batch()
+        else:
+            batch = from_readings(self.plan.readings(sim.readings(), tf), range(sim.n),
+                                  self.inbox.index)
+        for (_, lo, hi), pub in zip(self.hosts, self.host_pubs, strict=True):
+            share = batch.rows(lo, hi)
+            cut = [k - lo for k in range(lo, hi) if k in tf.no_reading]
+            if cut:
+                share = share.without(cut)
+            pub.put(pack(host_sensor_message(share)))
 
     def step(self, deadline: float, policy: str) -> str | None:
         """One tick (its readings are out already); returns a reason to stop, or None."""
@@ -187,23 +223,36 @@ class World:
         self.state_pub.put(pack(state_message(sim)))
         return None
 
+def host_groups(agent_ids: tuple[str, ...], per_host: int) -> list[HostGroup]:
+    """The agent hosts of ``--wire per-host``: ``h0``, ``h1``, ... with ``per_host``
+    consecutive agents each (the orchestrator starts its hosts from the same rule)."""
+    n = len(agent_ids)
+    return [(f"h{g}", lo, min(lo + per_host, n)) for g, lo in enumerate(range(0, n, per_host))]
+
+
 def serve(
     scenario: Scenario,
     run_id: str,
     out: Path,
     zenoh_options: ZenohOptions,
     start_timeout: float = 600.0,
+    per_host: int = 0,
 ) -> RunOutcome:
-    """Run the world service until the last tick, a stop request, or SIGTERM."""
+    """Run the world service until the last tick, a stop request, or SIGTERM.
+
+    ``per_host`` > 0: the per-host wire mode, with hosts of that many agents.
+    """
     import zenoh
 
     lock = scenario.lockstep
     run = RunDirectory.open(out)
+    hosts = host_groups(scenario.agent_ids, per_host) if per_host > 0 else None
     with open_session(zenoh_options) as session:
-        world = World(session, scenario, run_id, run)
+        world = World(session, scenario, run_id, run, hosts)
         remote = zenoh.Locality.REMOTE
         with (
             session.declare_subscriber(keys.all_commands(run_id), world.on_command),
+            session.declare_subscriber(keys.all_host_commands(run_id), world.on_host_command),
             session.declare_subscriber(keys.control(run_id), world.on_control),
             session.declare_subscriber(keys.events(run_id), world.on_remote_event,
                                        allowed_origin=remote),
