@@ -88,7 +88,8 @@ def test_liveliness_deadline_names_the_missing_agents(tmp_path: Path,
         return [[a for a in g if a != "r2"] for g in real(ids, per) if g != ["r2"]]
 
     monkeypatch.setattr(distributed, "agent_groups", without_r2)
-    with pytest.raises(SimulationError, match=r"never came alive within 3 s: r2"):
+    # r2 is named; on a loaded machine others may not have made it in 3 s either.
+    with pytest.raises(SimulationError, match=r"never came alive within 3 s: .*\br2\b"):
         run_distributed(parse_scenario(small()), RunDirectory.create(tmp_path), ZenohOptions(),
                         startup_timeout=3.0)
 

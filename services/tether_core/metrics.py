@@ -9,6 +9,7 @@ and, for rendezvous, the largest heading error |theta_i - theta*|.
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -150,14 +151,16 @@ SERIES = (
 class MetricSeries:
     """The per-tick metrics of a run, appended as the world steps."""
 
-    rows: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in SERIES})
+    # Packed doubles (8 bytes a value, not a Python float each): a long run's series
+    # stay small in the world's memory.
+    rows: dict[str, array[float]] = field(default_factory=lambda: {k: array("d") for k in SERIES})
 
     def append(self, **values: float) -> None:
         for key in SERIES:
             self.rows[key].append(values[key])
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(v, dtype=np.float64) for k, v in self.rows.items()}
+        return {k: np.array(v, dtype=np.float64) for k, v in self.rows.items()}
 
 
 def convergence_time(t: FloatArray, error: FloatArray, tolerance: float) -> float | None:

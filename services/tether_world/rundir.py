@@ -20,7 +20,7 @@ import numpy as np
 
 from tether_core.errors import ScenarioError
 from tether_core.metrics import SERIES
-from tether_world.ticklog import LOG_NAME, TickLog
+from tether_world.ticklog import LOG_NAME, TickLog, read_log
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -112,8 +112,13 @@ class RunDirectory:
             self._log = None
 
     def write_results(self, sim: Simulation, metrics: dict[str, Any]) -> None:
-        """The run's arrays (trajectory.npz, metrics.npz) and metrics.json."""
-        trajectory = sim.trajectory()
+        """The run's arrays (trajectory.npz, metrics.npz) and metrics.json; from the tick
+        log if the simulation keeps no history of its own (the same float64s)."""
+        if sim.history:
+            trajectory = sim.trajectory()
+        else:
+            assert self._log is not None, "no state was logged"
+            trajectory = read_log(self.path / LOG_NAME).trajectory()
         self.write_arrays(trajectory, sim.series.arrays() | {"t": trajectory["t"]})
         self.write_metrics(metrics)
 

@@ -63,7 +63,7 @@ class World:
         self.scenario = scenario
         self.run_id = run_id
         self.run = run
-        self.sim = Simulation(scenario)
+        self.sim = Simulation(scenario, history=False)  # its history is the tick log
         # --wire per-host: one reading message per host (id, first agent, end) and tick.
         self.hosts = hosts or []
         self.inbox = CommandInbox(run_id, self.sim.agent_ids,

@@ -9,6 +9,7 @@ caused (formation or initial edges leaving the sensing radius, and coming back).
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -54,8 +55,12 @@ def task_error_for(scenario: Scenario) -> TaskError:
 class Simulation:
     """True state and history of one run."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, history: bool = True) -> None:
+        """``history``: keep every state and step in memory for :meth:`trajectory`;
+        without it only the latest are kept (the world service, whose history is its
+        tick log, so that its memory does not grow with the run)."""
         self.scenario = scenario
+        self.history = history
         self.agent_ids = scenario.agent_ids
         informed = set(scenario.task.informed) if scenario.task.kind == "rendezvous" else set()
         self.sensor = SensorModel(
@@ -70,9 +75,10 @@ class Simulation:
         self.ticks = scenario.time.ticks
         self.tick = 0
         self.pose: FloatArray = scenario.starts_array()
-        self.poses: list[FloatArray] = [self.pose]
-        self.controls: list[FloatArray] = []
-        self.phis: list[FloatArray] = []
+        keep = None if history else 1
+        self.poses: deque[FloatArray] = deque([self.pose], maxlen=keep)
+        self.controls: deque[FloatArray] = deque(maxlen=keep)
+        self.phis: deque[FloatArray] = deque(maxlen=keep)
         self.task_error = task_error_for(scenario)
         self.series = MetricSeries()
         self._scan()
@@ -180,6 +186,8 @@ class Simulation:
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """trajectory.npz's arrays (DESIGN.md), for the ticks run so far."""
+        if not self.history:
+            raise SimulationError("This simulation keeps no history; read its tick log.")
         t = np.arange(self.tick + 1, dtype=np.float64) * self.dt
         return {
             "t": t,
