@@ -3,8 +3,9 @@
 For a scenario, a number of agent processes and a wire mode, the world sends
 the scenario's real tick-0 sensor payloads (per agent, or per host), waits for
 every answer, and publishes a state payload of the real size; the agent
-processes echo a fixed command of the real size; an optional sink stands in
-for the recorder (it receives every state). Nothing is computed, nothing
+processes echo a fixed command of the real size; a state subscriber stands in
+for the orchestrator (which follows the state) and, optionally, another for
+the recorder. Nothing is computed, nothing
 integrated: this is the rate the bus itself allows for that traffic, the
 yardstick of the distributed run.
 
@@ -56,7 +57,8 @@ class _Counter:
 
 
 def _process(run: str, ident: str, channels: list[Channel], opts: ZenohOptions) -> int:
-    """One agent process (or the recorder's stand-in, with no channels): echo, then wait."""
+    """One agent process (echo on its channels), or, with no channels, a stand-in for the
+    orchestrator or the recorder (a state subscriber); then wait for the end."""
     from tether_bus.process import service_setup
 
     service_setup()
@@ -66,13 +68,14 @@ def _process(run: str, ident: str, channels: list[Channel], opts: ZenohOptions) 
             pub = fast_publisher(session, command)
             subs.append(session.declare_subscriber(
                 sensor, lambda _s, pub=pub, reply=reply: pub.put(reply)))
-        sink = session.declare_subscriber(keys.state(run), lambda _s: None)
+        if not channels:
+            subs.append(session.declare_subscriber(keys.state(run), lambda _s: None))
         token = session.liveliness().declare_token(keys.alive(run, "host", ident))
         done = threading.Event()
         with session.declare_subscriber(keys.control(run), lambda _s: done.set()):
             done.wait()
         token.undeclare()
-        for s in [*subs, sink]:
+        for s in subs:
             s.undeclare()
     return 0
 
@@ -130,6 +133,7 @@ def bare_rate(scenario: Scenario, per_process: int, wire: str, recorder: bool,
         sends = [(keys.sensor(run, a), pack(sensor_message(r)))
                  for a, r in zip(ids, sim.readings(), strict=True)]
         answers, expect = keys.all_commands(run), len(ids)
+    groups.append([])  # the orchestrator follows the state
     if recorder:
         groups.append([])
     endpoint = f"tcp/127.0.0.1:{free_port()}"

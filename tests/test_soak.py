@@ -2,18 +2,17 @@
 recorded, under seeded random faults of every kind. No tick is lost, every killed agent
 comes back, and no process's resident memory grows beyond what it must keep.
 
-The world keeps the run's history in memory (the arrays of trajectory.npz and
-metrics.npz, written at the end), so its RSS grows by design; the test measures
-that history's size per tick (tracemalloc, on the in-process run) and checks that
-the world grows by no more than it. The recorder's RSS does grow with the
-ticks it logs: that check is an expected failure until the recorder is fixed.
+The world keeps no per-tick history in memory (its tick log on disk is the
+history; trajectory.npz is written from it at the end), so its RSS must stay
+flat like the agents'. The recorder's RSS grows slowly with the ticks it logs
+(inside the Rerun SDK: its Python heap stays flat): that check is an expected
+failure until that is understood.
 The RSS samples are kept in the test's tmp dir (rss.json) and summarised on
 stdout (`pytest -s`). About 2 min here (1.5 min of it the run).
 """
 
 from __future__ import annotations
 
-import gc
 import json
 import os
 import random
@@ -21,7 +20,6 @@ import statistics
 import subprocess
 import sys
 import time
-import tracemalloc
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,8 +30,6 @@ import pytest
 import yaml
 
 from proctools import kill_all, leftovers
-from tether_orchestrator.inprocess import run_inprocess
-from tether_schemas.loading import parse_scenario
 from tether_world.ticklog import LOG_NAME, MAGIC, record_size
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
@@ -92,25 +88,6 @@ def soak_scenario(seed: int = 7) -> Doc:
     return doc
 
 
-def history_per_tick(doc: Doc) -> float:
-    """Bytes the world's Simulation keeps per tick (poses, commands, phi, metric rows):
-    the growth of traced memory between an in-process run of 100 and one of 400 ticks."""
-    sizes = []
-    for ticks in (100, 400):
-        short = doc | {"time": doc["time"] | {"duration": ticks * DT}, "faults": []}
-        scenario = parse_scenario(short)
-        gc.collect()
-        tracemalloc.start()
-        try:
-            sim, _ = run_inprocess(scenario)
-            gc.collect()
-            sizes.append(tracemalloc.get_traced_memory()[0])
-        finally:
-            tracemalloc.stop()
-        del sim
-    return (sizes[1] - sizes[0]) / 300
-
-
 def rss_mb(pid: int) -> float | None:
     try:
         status = Path(f"/proc/{pid}/status").read_text()
@@ -154,7 +131,6 @@ class Soak:
     out: Path
     doc: Doc
     samples: list[Doc]
-    history_b: float
     wall_s: float
     events: list[Doc]
     printed: bool = False
@@ -167,7 +143,6 @@ def soak(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Soak]:
     tmp = tmp_path_factory.mktemp("soak")
     doc = soak_scenario()
     (tmp / "soak.yaml").write_text(yaml.safe_dump(doc))
-    history_b = history_per_tick(doc)
     out = tmp / "run"
     n = len(doc["agents"])
     samples: list[Doc] = []
@@ -197,11 +172,10 @@ def soak(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Soak]:
                 proc.wait()
             kill_all(leftovers(tmp))
     wall = time.monotonic() - started
-    (tmp / "rss.json").write_text(json.dumps({"history_bytes_per_tick": history_b,
-                                              "samples": samples}, indent=1))
+    (tmp / "rss.json").write_text(json.dumps({"samples": samples}, indent=1))
     assert proc.returncode == 0, (tmp / "tether.out").read_text()[-3000:]
     events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
-    yield Soak(out, doc, samples, history_b, wall, events)
+    yield Soak(out, doc, samples, wall, events)
 
 
 def test_every_tick_ran(soak: Soak) -> None:
@@ -253,7 +227,7 @@ class Growth:
     early: float  # median MB over ticks 10-25 %
     late: float  # median MB over the second half
     per_10k: float  # least-squares slope, MB per 10000 ticks, from 10 % on
-    top: float  # the largest sample, MB (the world's with its history)
+    top: float  # the largest sample, MB
 
     @property
     def delta(self) -> float:
@@ -262,7 +236,7 @@ class Growth:
 
 def growth(soak: Soak) -> list[Growth]:
     """Per process: RSS over the second half of the run against ticks 10-25 % (after the
-    start-up), the world's less the history it keeps by design. Printed once."""
+    start-up). Printed once."""
     per_pid: dict[str, list[tuple[int, float]]] = {}
     for s in soak.samples:
         if s["tick"] is not None:
@@ -270,8 +244,7 @@ def growth(soak: Soak) -> list[Growth]:
                 per_pid.setdefault(key, []).append((s["tick"], mb))
     rows = []
     for key, series in sorted(per_pid.items()):
-        history = soak.history_b / 2**20 if key.startswith("world:") else 0.0
-        net = [(t, mb - history * t) for t, mb in series if t >= 0.10 * TICKS]
+        net = [(t, mb) for t, mb in series if t >= 0.10 * TICKS]
         early = [mb for t, mb in net if t < 0.25 * TICKS]
         late = [mb for t, mb in net if t >= 0.5 * TICKS]
         if len(early) < 3 or len(late) < 3:
@@ -281,9 +254,7 @@ def growth(soak: Soak) -> list[Growth]:
                            max(mb for _, mb in series)))
     if not soak.printed:
         soak.printed = True
-        print(f"\nRSS (MB), {len(soak.samples)} samples every {SAMPLE_S:g} s; the world's "
-              f"minus its history, {soak.history_b:.0f} B/tick "
-              f"({soak.history_b * TICKS / 2**20:.1f} MB over the run):")
+        print(f"\nRSS (MB), {len(soak.samples)} samples every {SAMPLE_S:g} s:")
         print(f"{'process':<22}{'early':>8}{'late':>8}{'delta':>8}{'/10k ticks':>11}{'max':>8}")
         for r in rows:
             print(f"{r.key:<22}{r.early:8.1f}{r.late:8.1f}{r.delta:+8.1f}{r.per_10k:+11.2f}"

@@ -88,6 +88,15 @@ def command_of(payload: bytes) -> Command:
     return command_from(decode(payload, CommandMsg))
 
 
+def tick_of_state(payload: bytes) -> int | None:
+    """Just the tick of a StateMsg payload (None if it is not one): for those that only
+    follow the clock, and would otherwise validate every pose of every tick."""
+    d = _unpack(payload)
+    if type(d) is dict and d.get("kind") == "state" and _tick(d.get("tick")):
+        return int(d["tick"])
+    return None
+
+
 def sensor_payloads(b: BatchReading, agent_ids: Sequence[str]) -> list[bytes]:
     """The packed SensorMsg of every agent of ``b`` (what ``sensor_message`` packs)."""
     ids = [agent_ids[j] for j in b.neighbor.tolist()]

@@ -28,13 +28,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import pack
 from tether_bus.config import ZenohOptions, open_session
+from tether_bus.fastpath import tick_of_state
 from tether_core.errors import SimulationError
 from tether_orchestrator.secure import ORCHESTRATOR, ROUTER, SecureBus
 from tether_orchestrator.starters import Child, Children, free_port, tether_command
 from tether_orchestrator.supervisor import Supervisor
-from tether_schemas.wire import StateMsg
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import RunOutcome
 from tether_world.ticklog import LOG_NAME
@@ -80,10 +80,10 @@ class Watch:
         self.changed.set()
 
     def on_state(self, sample: Any) -> None:
-        try:
-            self.tick = decode(sample.payload.to_bytes(), StateMsg).tick
-        except WireError:
+        tick = tick_of_state(sample.payload.to_bytes())  # the tick only: no pose validated
+        if tick is None:
             return
+        self.tick = tick
         self.changed.set()
 
 
