@@ -107,8 +107,9 @@ class RssSampler:
 def tether_run(spec: dict[str, Any]) -> dict[str, Any]:
     """`tether run` as a user runs it; ticks/s of the world's clock, start-up and memory."""
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "scenario.yaml"
-        path.write_text(yaml.safe_dump(scenario_doc(spec)))
+        # JSON: a 10,000-agent scenario takes ~0.6 s to read as JSON, ~4 s as YAML.
+        path = Path(tmp) / "scenario.json"
+        path.write_text(json.dumps(scenario_doc(spec)))
         argv = [sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
                 str(Path(tmp) / "run"), "-q"]
         if spec["mode"] == "inprocess":

@@ -125,8 +125,11 @@ def run_host(
                                                       agent.on_sensor) for agent in agents]
         events = session.declare_subscriber(keys.events(run_id), on_event)
         # Tokens last: whoever sees an agent's token knows its subscriber is in place.
-        tokens = [session.liveliness().declare_token(keys.alive(run_id, "agent", a))
-                  for a in agent_ids]
+        # One token a host in the per-host wire mode (10,000 agents' tokens take longer to
+        # spread than a run takes to start); the world knows which agents a host holds.
+        alive = ([keys.alive(run_id, "host", host)] if host is not None else
+                 [keys.alive(run_id, "agent", a) for a in agent_ids])
+        tokens = [session.liveliness().declare_token(k) for k in alive]
         if on_ready is not None:
             on_ready()
         try:

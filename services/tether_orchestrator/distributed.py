@@ -265,7 +265,7 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
         session.declare_subscriber(keys.state(run_id), watch.on_state),
     ):
         try:
-            expected = {"world/world"} | {f"agent/{a}" for a in scenario.agent_ids}
+            expected = {"world/world"} | expected_tokens(scenario, specs)
             if _child(children, RECORDER) is not None:
                 expected.add("recorder/recorder")
             await_tokens(watch, expected, children, startup_timeout, say)
@@ -282,6 +282,13 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
             children.wait(world, timeout=10.0)
             raise
     return startup
+
+
+def expected_tokens(scenario: Scenario, specs: list[ServiceSpec]) -> set[str]:
+    """The agents' liveliness tokens: one per agent of the scenario, or (per-host wire)
+    one per agent host."""
+    hosts = {f"host/{s.host}" for s in specs if s.host}
+    return hosts or {f"agent/{a}" for a in scenario.agent_ids}
 
 
 def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float,

@@ -37,6 +37,9 @@ class CommandInbox:
         self._ignore: set[int] = set()
         self._dead: set[int] = set()  # agents whose liveliness token is gone
         self._revived: set[int] = set()  # tokens back, waited for again from the next tick
+        # Agents whose command may still come this tick: the wait ends when it is empty
+        # (kept up to date, not recomputed: an offer costs O(1) with 10,000 agents too).
+        self._pending: set[int] = set()
         self._stop: str | None = None
         # (key, reason) -> count, since the last :meth:`take_drops`
         self._drops: Counter[tuple[str, str]] = Counter()
@@ -54,6 +57,7 @@ class CommandInbox:
             self._ignore = ignore or set()
             self._dead -= self._revived
             self._revived = set()
+            self._pending = set(range(len(self.index))) - self._ignore - self._dead
 
     def offer(self, key: str, payload: bytes) -> None:
         """Take one sample from the bus (any thread)."""
@@ -101,7 +105,8 @@ class CommandInbox:
             self._drop_locked(key, "duplicate")
         else:
             self._slots[idx] = command
-            if self._complete():
+            self._pending.discard(idx)
+            if not self._pending:
                 self._cond.notify_all()
 
     def set_alive(self, agent: str, alive: bool) -> None:
@@ -116,6 +121,7 @@ class CommandInbox:
             else:
                 self._dead.add(idx)
                 self._revived.discard(idx)
+                self._pending.discard(idx)
             self._cond.notify_all()
 
     def dead(self) -> set[int]:
@@ -144,7 +150,7 @@ class CommandInbox:
 
     def _complete(self) -> bool:
         """Every agent that can answer has (lock held)."""
-        return len(self._slots.keys() | self._ignore | self._dead) >= len(self.index)
+        return not self._pending
 
     def take_drops(self) -> list[tuple[str, str, int]]:
         """(key, reason, count) of the drops since the last call."""

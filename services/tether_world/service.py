@@ -76,6 +76,7 @@ class World:
                                                   for a in self.sim.agent_ids]
         self.host_pubs = [fast_publisher(session, keys.host_sensor(run_id, h))
                           for h, _, _ in self.hosts]
+        self.host_agents = {h: list(self.sim.agent_ids[lo:hi]) for h, lo, hi in self.hosts}
         self.state_pub = fast_publisher(session, keys.state(run_id))
         self.events_pub = fast_publisher(session, keys.events(run_id))
         self._start = threading.Event()
@@ -107,16 +108,24 @@ class World:
         import zenoh
 
         parsed = keys.parse_alive(self.run_id, str(sample.key_expr))
-        if parsed is None or parsed[0] != "agent" or parsed[1] not in self.inbox.index:
+        if parsed is None:
+            return
+        role, ident = parsed
+        if role == "agent" and ident in self.inbox.index:
+            agents = [ident]
+        elif role == "host" and ident in self.host_agents:  # per-host wire: one token a host
+            agents = self.host_agents[ident]
+        else:
             return  # (a token of a peer that is not an agent of the run is not an event)
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._alive_changed:
-            (self._alive.add if alive else self._alive.discard)(parsed[1])
+            (self._alive.update if alive else self._alive.difference_update)(agents)
             self._alive_changed.notify_all()
         # The lock-step stops waiting for a dead agent at once (within the tick), and
         # waits for it again from the tick after its token is back.
-        self.inbox.set_alive(parsed[1], alive)
-        self.liveliness_changes.append((parsed[1], alive))
+        for agent in agents:
+            self.inbox.set_alive(agent, alive)
+            self.liveliness_changes.append((agent, alive))
 
     def wait_for_agents(self, timeout: float) -> bool:
         """Until every agent's token is seen here: their sensor subscribers reached us first."""
