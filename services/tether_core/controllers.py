@@ -137,13 +137,21 @@ class BatchController(Protocol):
     def step(self, batch: BatchReading) -> tuple[np.ndarray, np.ndarray]: ...
 
 
+# Below this many agents a batch goes agent by agent: numpy's per-call cost outweighs
+# what vectorising saves (both give the same bits).
+SMALL_BATCH = 24
+
+
 class FormationBatchController:
     """The formation law vectorised over the agents (bit for bit the scalar law)."""
 
-    def __init__(self, law: FormationBatch) -> None:
+    def __init__(self, law: FormationBatch, each: EachAgent) -> None:
         self.law = law
+        self.each = each
 
     def step(self, batch: BatchReading) -> tuple[np.ndarray, np.ndarray]:
+        if batch.n < SMALL_BATCH:
+            return self.each.step(batch)
         return self.law.control(batch)
 
 
@@ -168,5 +176,7 @@ def make_batch_controller(scenario: Scenario, agents: Sequence[int],
     if scenario.task.kind == "formation":
         index = {a: k for k, a in enumerate(scenario.agent_ids)}
         params = [c.params for c in controllers if isinstance(c, FormationController)]
-        return FormationBatchController(FormationBatch.build(params, agents, index))
+        return FormationBatchController(FormationBatch.build(params, agents, index),
+                                        EachAgent(scenario, dict(zip(agents, controllers,
+                                                                     strict=True))))
     return EachAgent(scenario, dict(zip(agents, controllers, strict=True)))

@@ -95,37 +95,54 @@ class FormationBatch:
 
     def _factors(self, b: BatchReading, rel: np.ndarray, found: np.ndarray, width: int,
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Padded (n, W) factor columns in the scalar law's order: B_i0, the b_ij of the
-        desired neighbours, B_ij of every neighbour, B_ik of every obstacle."""
+        """(n, W) factor columns, each row holding its agent's active factors in the
+        scalar law's order (B_i0, the b_ij of the desired neighbours, B_ij of every
+        neighbour, B_ik of every obstacle), padded with (1, 0, 0).
+
+        Only the factors inside their buffers are computed (a few among thousands of
+        pairs), and each row keeps just its own: W is the most any agent has.
+        """
         n = b.n
-        degree, odegree = np.diff(b.starts), np.diff(b.obstacle_starts)
-        w_n = int(degree.max(initial=0))
-        w = 1 + width + w_n + int(odegree.max(initial=0))
-        value, fx, fy = np.ones((n, w)), np.zeros((n, w)), np.zeros((n, w))
+        w_n = int(np.diff(b.starts).max(initial=0))
+        parts: list[tuple[np.ndarray, ...]] = []
 
-        def put(rows: np.ndarray, cols: np.ndarray, vec: np.ndarray,
-                f: tuple[np.ndarray, np.ndarray], active: np.ndarray) -> None:
-            d = norms(vec)
+        def add(rows: np.ndarray, cols: np.ndarray, vec: np.ndarray, d: np.ndarray,
+                f: tuple[np.ndarray, np.ndarray], keep: np.ndarray | None = None) -> None:
             v, gx, gy = _distance_factor(*f, vec, d)
-            rows, cols = rows[active], cols[active]
-            value[rows, cols], fx[rows, cols], fy[rows, cols] = v[active], gx[active], gy[active]
+            if keep is not None:
+                rows, cols, v, gx, gy = rows[keep], cols[keep], v[keep], gx[keep], gy[keep]
+            parts.append((rows, cols, v, gx, gy))
 
-        everyone = np.arange(n)
         d0 = norms(b.boundary)
-        put(everyone, np.zeros(n, dtype=np.intp), b.boundary, _collision(d0, self.delta1),
-            d0 < self.delta1)
+        on = np.flatnonzero(d0 < self.delta1)
+        add(on, np.zeros(len(on), dtype=np.intp), b.boundary[on], d0[on],
+            _collision(d0[on], self.delta1))
         rows_d, cols_d = np.nonzero(found)
         vec_d = rel[rows_d, cols_d]
-        conn = _connectivity(norms(vec_d), self.radius, self.delta2)
-        put(rows_d, 1 + cols_d, vec_d, conn, conn[0] < 1.0)
-        row = np.repeat(everyone, degree)
-        col = 1 + width + np.arange(len(row)) - b.starts[row]
+        dd = norms(vec_d)
+        near = np.flatnonzero(dd > self.radius - self.delta2)  # b_ij < 1 only out here
+        conn = _connectivity(dd[near], self.radius, self.delta2)
+        add(rows_d[near], 1 + cols_d[near], vec_d[near], dd[near], conn, conn[0] < 1.0)
         dn = norms(b.neighbor_rel)
-        put(row, col, b.neighbor_rel, _collision(dn, self.delta1), dn < self.delta1)
-        orow = np.repeat(everyone, odegree)
-        ocol = 1 + width + w_n + np.arange(len(orow)) - b.obstacle_starts[orow]
+        on = np.flatnonzero(dn < self.delta1)
+        row = np.searchsorted(b.starts, on, side="right") - 1
+        add(row, 1 + width + on - b.starts[row], b.neighbor_rel[on], dn[on],
+            _collision(dn[on], self.delta1))
         do = norms(b.obstacle_rel)
-        put(orow, ocol, b.obstacle_rel, _collision(do, self.delta1), do < self.delta1)
+        on = np.flatnonzero(do < self.delta1)
+        row = np.searchsorted(b.obstacle_starts, on, side="right") - 1
+        add(row, 1 + width + w_n + on - b.obstacle_starts[row], b.obstacle_rel[on], do[on],
+            _collision(do[on], self.delta1))
+        rows, cols, v, gx, gy = (np.concatenate(x) for x in zip(*parts, strict=True))
+        order = np.lexsort((cols, rows))  # each row's factors in the scalar law's order
+        rows, v, gx, gy = rows[order], v[order], gx[order], gy[order]
+        count = np.bincount(rows, minlength=n)
+        first = np.zeros(n + 1, dtype=np.intp)
+        np.cumsum(count, out=first[1:])
+        place = np.arange(len(rows)) - first[rows]
+        w = max(1, int(count.max(initial=0)))
+        value, fx, fy = np.ones((n, w)), np.zeros((n, w)), np.zeros((n, w))
+        value[rows, place], fx[rows, place], fy[rows, place] = v, gx, gy
         return value, fx, fy
 
 

@@ -60,6 +60,13 @@ def upper_pairs(n: int) -> Pairs:
 
 def close_pairs(positions: FloatArray, radius: float) -> Pairs:
     """Pairs (i < j) with |p_j - p_i| <= radius, each found exactly."""
+    i, j, _ = close_pairs_with_distance(positions, radius)
+    return i, j
+
+
+def close_pairs_with_distance(positions: FloatArray, radius: float,
+                              ) -> tuple[np.ndarray, np.ndarray, FloatArray]:
+    """:func:`close_pairs` and each pair's distance |p_j - p_i|."""
     n = len(positions)
     if n <= DENSE_MAX:
         i, j = upper_pairs(n)
@@ -68,8 +75,9 @@ def close_pairs(positions: FloatArray, radius: float) -> Pairs:
 
         found = cKDTree(positions).query_pairs(radius * (1.0 + _TREE_SLACK), output_type="ndarray")
         i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
-    keep = norms(positions[j] - positions[i]) <= radius
-    return i[keep], j[keep]
+    d = norms(positions[j] - positions[i])
+    keep = d <= radius
+    return i[keep], j[keep], d[keep]
 
 
 @dataclass(frozen=True)
@@ -93,11 +101,16 @@ class SensorModel:
 
     def neighbor_pairs(self, positions: FloatArray) -> Pairs:
         """Directed pairs (i, j), i != j, with |p_j - p_i| <= R_s, sorted by i then j."""
-        i, j = close_pairs(positions, self.sensing_radius)
+        return self.scan(positions)[0]
+
+    def scan(self, positions: FloatArray) -> tuple[Pairs, float]:
+        """:meth:`neighbor_pairs`, and the distance of the nearest pair among them (inf if
+        there is none)."""
+        i, j, d = close_pairs_with_distance(positions, self.sensing_radius)
         n = len(positions)
         # One sort of i * n + j (unique keys) orders the pairs as a lexsort would, faster.
         key = np.sort(np.concatenate([i * n + j, j * n + i]))
-        return key // n, key % n
+        return (key // n, key % n), float(d.min()) if len(d) else float("inf")
 
     def read(self, tick: int, t: float, pose: FloatArray, pairs: Pairs | None = None,
              ) -> list[SensorReading]:

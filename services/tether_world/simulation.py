@@ -138,7 +138,7 @@ class Simulation:
     def _scan(self) -> None:
         """Who sees whom, and which obstacles, in the current state (once per state)."""
         positions = np.ascontiguousarray(self.pose[:, :2])
-        self._pairs = self.sensor.neighbor_pairs(positions)
+        self._pairs, self._nearest = self.sensor.scan(positions)
         self._obstacle_pairs = self.sensor.obstacle_pairs(positions)
 
 
@@ -174,7 +174,8 @@ class Simulation:
         self.series.append(
             fiedler=fiedler,
             connected=float(connected),
-            min_pair_distance=min_pair_distance(pos, self._pairs),
+            # The nearest pair is among those within R_s, if there is any.
+            min_pair_distance=(self._nearest if len(pi) else min_pair_distance(pos)),
             min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles,
                                                         self._obstacle_pairs),
             min_boundary_distance=float(self.sensor.workspace_radius - norms(pos).max()),
