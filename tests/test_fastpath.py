@@ -108,6 +108,6 @@ def test_any_command_payload_gets_the_same_answer(fields: dict[str, Any], junk: 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1, True])
 def test_a_non_finite_or_non_float_neighbour_is_not_taken_as_it_is(bad: Any) -> None:
     message = dict(MESSAGES[0])
-    message["neighbor_rel"] = [[bad, 0.0]] + message["neighbor_rel"][1:]
+    message["neighbor_rel"] = [[bad, 0.0], *message["neighbor_rel"][1:]]
     payload = pack(message)
     assert same(fast_reading(payload), slow_reading(payload))

@@ -18,7 +18,7 @@ from tether_schemas.scenario import Scenario
 from tether_world.simulation import Simulation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
-from scenarios import formation  # noqa: E402
+from scenarios import formation
 
 
 def scalar(scenario: Scenario, readings: list, rows: list[int]) -> tuple[np.ndarray, np.ndarray]:

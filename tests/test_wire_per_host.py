@@ -21,8 +21,8 @@ from tether_world.inbox import CommandInbox
 from tether_world.simulation import Simulation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
-from scenarios import formation, rendezvous  # noqa: E402
-from test_faults import FAULTS, faulty  # noqa: E402
+from scenarios import formation, rendezvous
+from test_faults import FAULTS, faulty
 
 
 def test_host_messages_round_trip_exactly() -> None:
@@ -37,7 +37,7 @@ def test_host_messages_round_trip_exactly() -> None:
     control = np.random.default_rng(0).normal(size=(12, 2))
     msg = decode(pack(host_command_message(4, batch.agents, control, np.ones(12))),
                  HostCommandMsg)
-    agents, got, phi = commands_from(msg)
+    agents, got, _ = commands_from(msg)
     assert got.tobytes() == control.tobytes() and list(agents) == list(range(7, 19))
 
 
