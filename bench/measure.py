@@ -127,11 +127,26 @@ def tether_run(spec: dict[str, Any]) -> dict[str, Any]:
         if process.returncode != 0:
             raise RuntimeError(f"tether run failed ({process.returncode}): {err[-2000:]}")
         metrics = json.loads((Path(tmp) / "run" / "metrics.json").read_text())
+        if spec["mode"] == "distributed":
+            memory["equal_to_inprocess"] = same_as_inprocess(Path(tmp) / "run", spec)
     if spec["mode"] == "inprocess":
         memory["peak_mb"] = {"inprocess": _peak_of_child()}
     return {"rate": metrics["ticks_per_s"], "ticks": metrics["ticks"],
             "startup_s": metrics.get("startup_s"), "missed": metrics.get("missed_deadlines"),
             "connected": metrics.get("connected_throughout"), **memory}
+
+
+def same_as_inprocess(run: Path, spec: dict[str, Any]) -> bool:
+    """Whether the run's trajectory equals the in-process run's, bit for bit."""
+    import numpy as np
+
+    from tether_orchestrator.inprocess import run_inprocess
+    from tether_schemas.loading import parse_scenario
+
+    reference = run_inprocess(parse_scenario(scenario_doc(spec)))[0].trajectory()
+    got = np.load(run / "trajectory.npz")
+    return all(got[k].shape == reference[k].shape and got[k].tobytes() == reference[k].tobytes()
+               for k in ("t", "pose", "control", "phi"))
 
 
 def _peak_of_child() -> float:

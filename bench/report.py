@@ -32,8 +32,21 @@ def markdown(results: dict[str, Any]) -> str:
              f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
              f"{results['when']}; `{results['command']}`.", ""]
     lines += _uf(results) + _scale(results) + _big(results) + _sensing(results)
-    lines += _memory(results)
+    lines += _memory(results) + _equality(results)
     return "\n".join(lines) + "\n"
+
+
+def _equality(results: dict[str, Any]) -> list[str]:
+    checked = [r for r in results["rows"] if "equal_to_inprocess" in r]
+    if not checked:
+        return []
+    equal = [r for r in checked if r["equal_to_inprocess"]]
+    sizes = sorted({r["spec"].get("n", 20) for r in checked})
+    differ = [f"{r['spec'].get('task', 'uf')} N={r['spec'].get('n', 20)} "
+              f"{r['spec'].get('wire', 'per-agent')}" for r in checked if r not in equal]
+    return [f"**Equality**: {len(equal)} of {len(checked)} distributed runs (N = "
+            f"{', '.join(map(str, sizes))}; both wire modes) gave the in-process trajectory "
+            "bit for bit" + (f"; differ: {', '.join(differ)}" if differ else "") + ".", ""]
 
 
 def _uf(results: dict[str, Any]) -> list[str]:

@@ -1,6 +1,7 @@
 """Tether's benchmark suite: every figure of the README's results table, in one run.
 
-    python bench/suite.py                 # the full suite (~10 min on 2 cores)
+    python bench/suite.py                 # the full suite (~6 min on 2 cores)
+    python bench/suite.py --repeat 3      # medians of 3 (what the README's table shows)
     python bench/suite.py --quick         # small sizes, a smoke test (~1 min)
 
 Measures, on the machine it runs on, each figure in a fresh process:
@@ -48,6 +49,19 @@ def measure(spec: dict[str, Any]) -> dict[str, Any]:
     result["spec"] = spec
     result["wall_s"] = round(time.perf_counter() - started, 1)
     return result
+
+
+def median_of(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The repeat with the median figure (rate, or sensing time); all of them in "all"."""
+    good = [r for r in rows if "error" not in r]
+    if not good:
+        return rows[0]
+
+    def figure(r: dict[str, Any]) -> float:
+        return float(r.get("rate", r.get("tree_ms", 0.0)))
+
+    good.sort(key=figure)
+    return good[(len(good) - 1) // 2] | {"all": [figure(r) for r in good]}
 
 
 def duration_for(n: int) -> float:
@@ -105,9 +119,17 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
     return steps
 
 
+def _version(package: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(package)
+    except PackageNotFoundError:
+        return "?"
+
+
 def machine() -> dict[str, Any]:
     import numpy as np
-    import zenoh
 
     cpu = next((line.split(":", 1)[1].strip() for line in
                 Path("/proc/cpuinfo").read_text().splitlines()
@@ -117,7 +139,7 @@ def machine() -> dict[str, Any]:
                 if line.startswith("MemTotal")), 0)
     return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "memory_mb": mem,
             "python": platform.python_version(), "numpy": np.__version__,
-            "zenoh": getattr(zenoh, "__version__", "?"), "kernel": platform.release()}
+            "zenoh": _version("eclipse-zenoh"), "kernel": platform.release()}
 
 
 def main() -> int:
@@ -135,6 +157,8 @@ def main() -> int:
                         help="agent-host processes of the scale runs (default 4)")
     parser.add_argument("--big", type=int, nargs="*", default=None, metavar="N",
                         help="agent counts of the largest runs (default 10000)")
+    parser.add_argument("--repeat", type=int, default=1, metavar="K",
+                        help="run every measurement K times and keep the median (default 1)")
     args = parser.parse_args()
     sizes = args.sizes or ([20, 60] if args.quick else [20, 100, 300, 1000])
     big = args.big if args.big is not None else ([200] if args.quick else [10000])
@@ -146,7 +170,7 @@ def main() -> int:
     for k, (group, spec) in enumerate(steps, 1):
         label = " ".join(f"{key}={value}" for key, value in spec.items() if key != "kind")
         print(f"[{k}/{len(steps)}] {group}: {spec['kind']} {label}", flush=True)
-        row = measure(spec) | {"group": group}
+        row = median_of([measure(spec) for _ in range(args.repeat)]) | {"group": group}
         results["rows"].append(row)
         shown = row.get("error") or f"{row.get('rate', row.get('tree_ms', 0)):.4g}"
         print(f"    -> {shown}", flush=True)

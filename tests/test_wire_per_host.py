@@ -116,3 +116,13 @@ def test_per_host_is_refused_in_process(tmp_path: Path) -> None:
                     str(tmp_path / "run"))
     assert result.returncode == 2 and "--wire per-host" in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "run").exists()
+
+
+@pytest.mark.e2e
+@pytest.mark.slow
+def test_a_thousand_agents_per_host_equal_inprocess(tmp_path: Path) -> None:
+    """At scale too (the benchmark suite checks every size it runs, up to 10,000)."""
+    doc = formation(1000, duration=1.0)
+    out = run_document(doc, tmp_path, "--agents-per-process", "250", "--wire", "per-host",
+                       "--no-recorder", timeout=300)
+    assert_same_trajectory(out, doc)
