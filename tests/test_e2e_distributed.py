@@ -9,14 +9,13 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from proctools import kill_all, tether_processes, wait_until
+from proctools import wait_until
 from runkit import assert_same_trajectory, tether
 from tether_bus.config import ZenohOptions
 from tether_core.errors import SimulationError
@@ -27,21 +26,9 @@ from tether_orchestrator.starters import Children
 from tether_schemas.loading import parse_scenario
 from tether_world.rundir import RunDirectory
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.usefixtures("no_orphans")]
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
-
-
-@pytest.fixture(autouse=True)
-def no_orphans() -> Iterator[None]:
-    """Every test leaves no Tether process behind (checked with a deadline)."""
-    before = set(tether_processes())
-    yield
-    try:
-        wait_until(lambda: not (set(tether_processes()) - before), 15.0,
-                   "every Tether process of the test to exit")
-    finally:
-        kill_all(sorted(set(tether_processes()) - before))
 
 
 def small(duration: float = 2.0, n: int = 4) -> dict:  # type: ignore[type-arg]

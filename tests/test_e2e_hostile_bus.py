@@ -15,7 +15,6 @@ import math
 import random
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import msgpack
@@ -23,13 +22,13 @@ import pytest
 import yaml
 from pydantic import BaseModel
 
-from proctools import kill_all, leftovers, tether_processes, wait_until
+from proctools import kill_all, leftovers
 from runkit import ROOT, assert_same_trajectory
 from tether_bus.codec import WireError, decode, pack
 from tether_orchestrator.starters import free_port
 from tether_schemas.wire import CommandMsg, ControlMsg, EventMsg, SensorMsg, StateMsg
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.usefixtures("no_orphans")]
 AGENTS = ["r0", "r1", "r2", "r3"]
 TICKS = 40
 FAR = 10**6  # a tick the run never reaches
@@ -121,17 +120,6 @@ with open_session(ZenohOptions(listen=(endpoint,))) as s, \
                "replayed": replayed},
               open(stats_file, "w"))
 '''
-
-
-@pytest.fixture(autouse=True)
-def no_orphans() -> Iterator[None]:
-    before = set(tether_processes())
-    yield
-    try:
-        wait_until(lambda: not (set(tether_processes()) - before), 15.0,
-                   "every Tether process of the test to exit")
-    finally:
-        kill_all(sorted(set(tether_processes()) - before))
 
 
 def junk(rng: random.Random, depth: int = 0) -> object:
