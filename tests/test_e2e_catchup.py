@@ -20,7 +20,6 @@ from pathlib import Path
 import pytest
 
 from proctools import wait_until
-from test_e2e_distributed import no_orphans  # noqa: F401  (autouse: no process left behind)
 from test_e2e_recorder import recorder_pid, small
 from test_router import (
     Router,
@@ -29,7 +28,7 @@ from test_router import (
 from tether_recorder.readback import verify
 from tether_world.ticklog import LOG_NAME, read_log
 
-pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]
 ROOT = Path(__file__).resolve().parent.parent
 EVERY_TICK = ("/world/map/agents", "/world/map/sensing", "/world/map/graph/links",
               "/metrics/error", "/metrics/distance/min_pair")

@@ -21,11 +21,10 @@ import pytest
 import yaml
 
 from proctools import wait_until
-from test_e2e_distributed import no_orphans  # noqa: F401  (autouse: no process left behind)
 from tether_recorder.readback import recordings, ticks_by_entity, verify
 from tether_recorder.viewer import rerun_executable
 
-pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 

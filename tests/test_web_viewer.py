@@ -21,10 +21,9 @@ import pytest
 import yaml
 
 from proctools import wait_until
-from test_e2e_distributed import no_orphans  # noqa: F401  (autouse: no process left behind)
 from tether_recorder.webshot import PAINTED_STD, find_chromium, screenshot
 
-pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"
 
