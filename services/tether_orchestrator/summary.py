@@ -89,12 +89,14 @@ def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = 
     for key, value in rows:
         table.add_row(key, value)
     console.print(table)
-    console.print(f"Run directory: {out}")
+    console.print(f"Run directory: {out}", soft_wrap=True, markup=False, highlight=False)
     rrd = out / "recording.rrd"
     if rrd.exists():
         tether = _command("tether")
-        console.print(f"Open it in the Rerun viewer: {tether} view {out}   "
-                      f"(no display: {tether} view {out} --web)")
+        # Commands to copy: never wrapped at the terminal's width, never marked up.
+        for line in (f"Open it in the Rerun viewer: {tether} view {out}",
+                     f"No display: {tether} view {out} --web"):
+            console.print(line, soft_wrap=True, markup=False, highlight=False)
 
 
 def _command(name: str) -> str:
