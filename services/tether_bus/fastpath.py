@@ -99,19 +99,5 @@ def tick_of_state(payload: bytes) -> int | None:
 
 def sensor_payloads(b: BatchReading, agent_ids: Sequence[str]) -> list[bytes]:
     """The packed SensorMsg of every agent of ``b`` (what ``sensor_message`` packs)."""
-    ids = [agent_ids[j] for j in b.neighbor.tolist()]
-    rel, heading = b.neighbor_rel.tolist(), b.neighbor_heading.tolist()
-    obstacles = b.obstacle_rel.tolist()
-    starts, ostarts = b.starts.tolist(), b.obstacle_starts.tolist()
-    boundary, own, where = b.boundary.tolist(), b.heading.tolist(), b.position.tolist()
-    informed = b.informed.tolist()
-    out = []
-    for r in range(b.n):
-        lo, hi = starts[r], starts[r + 1]
-        out.append(pack({
-            "kind": "sensor", "tick": b.tick, "t": b.t, "neighbor_ids": ids[lo:hi],
-            "neighbor_rel": rel[lo:hi], "neighbor_heading": heading[lo:hi],
-            "obstacle_rel": obstacles[ostarts[r] : ostarts[r + 1]], "boundary": boundary[r],
-            "heading": own[r], "position": where[r] if informed[r] else None,
-        }))
-    return out
+    head = {"kind": "sensor", "tick": b.tick, "t": b.t}
+    return [pack(head | fields) for fields in b.per_agent(agent_ids)]

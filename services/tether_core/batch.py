@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,9 +77,15 @@ class BatchReading:
 
     def readings(self, agent_ids: Sequence[str]) -> list[SensorReading]:
         """One :class:`SensorReading` per agent (``agent_ids``: the scenario's ids)."""
+        return [SensorReading(tick=self.tick, t=self.t, **(f | {"neighbor_ids":
+                                                                tuple(f["neighbor_ids"])}))
+                for f in self.per_agent(agent_ids)]
+
+    def per_agent(self, agent_ids: Sequence[str]) -> list[dict[str, Any]]:
+        """Each agent's own fields as plain lists and floats, in SensorMsg's order (what
+        the world packs per agent, and what a SensorReading holds)."""
         ids = [agent_ids[j] for j in self.neighbor.tolist()]
-        rel = self.neighbor_rel.tolist()
-        heading = self.neighbor_heading.tolist()
+        rel, heading = self.neighbor_rel.tolist(), self.neighbor_heading.tolist()
         obstacles = self.obstacle_rel.tolist()
         starts, ostarts = self.starts.tolist(), self.obstacle_starts.tolist()
         boundary, own, where = self.boundary.tolist(), self.heading.tolist(), self.position.tolist()
@@ -86,12 +93,10 @@ class BatchReading:
         out = []
         for r in range(self.n):
             lo, hi, olo, ohi = starts[r], starts[r + 1], ostarts[r], ostarts[r + 1]
-            out.append(SensorReading(
-                tick=self.tick, t=self.t, neighbor_ids=tuple(ids[lo:hi]),
-                neighbor_rel=rel[lo:hi], neighbor_heading=heading[lo:hi],
-                obstacle_rel=obstacles[olo:ohi], boundary=boundary[r], heading=own[r],
-                position=where[r] if informed[r] else None,
-            ))
+            out.append({"neighbor_ids": ids[lo:hi], "neighbor_rel": rel[lo:hi],
+                        "neighbor_heading": heading[lo:hi], "obstacle_rel": obstacles[olo:ohi],
+                        "boundary": boundary[r], "heading": own[r],
+                        "position": where[r] if informed[r] else None})
         return out
 
 
