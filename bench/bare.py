@@ -53,7 +53,8 @@ class _Counter:
 
     def wait(self, n: int) -> None:
         with self.cond:
-            self.cond.wait_for(lambda: self.got >= n, timeout=10)
+            if not self.cond.wait_for(lambda: self.got >= n, timeout=10):
+                raise RuntimeError(f"only {self.got} of {n} answers within 10 s")
 
 
 def _process(run: str, ident: str, channels: list[Channel], opts: ZenohOptions) -> int:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -13,13 +11,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 from report import markdown, plot  # noqa: E402
-from suite import machine, plan  # noqa: E402
-
-
-def measure(spec: dict) -> dict:  # type: ignore[type-arg]
-    out = subprocess.run([sys.executable, str(ROOT / "bench" / "measure.py"), json.dumps(spec)],
-                         capture_output=True, text=True, timeout=300, cwd=ROOT, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+from suite import machine, measure, plan  # noqa: E402
 
 
 @pytest.mark.e2e
@@ -33,7 +25,8 @@ def test_measurements_and_report(tmp_path: Path) -> None:
         ("scale", {"kind": "run", "mode": "inprocess", **grid}),
         ("sensing", {"kind": "sensing", **grid, "repeat": 1}),
     ]:
-        row = measure(spec) | {"group": group, "spec": spec}
+        row = measure(spec) | {"group": group}
+        assert "error" not in row, row
         rows.append(row)
     bare, run, inproc, sensing = rows
     assert bare["rate"] > 0 and run["rate"] > 0 and inproc["rate"] > 0

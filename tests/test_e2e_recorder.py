@@ -21,18 +21,13 @@ import pytest
 import yaml
 
 from proctools import wait_until
+from tether_orchestrator.starters import free_port
 from tether_recorder.readback import recordings, ticks_by_entity, verify
 from tether_recorder.viewer import rerun_executable
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def listening(port: int) -> bool:

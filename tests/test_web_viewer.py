@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import urllib.request
@@ -21,6 +20,7 @@ import pytest
 import yaml
 
 from proctools import wait_until
+from tether_orchestrator.starters import free_port
 from tether_recorder.webshot import PAINTED_STD, find_chromium, screenshot
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]
@@ -30,12 +30,6 @@ ARTIFACTS = ROOT / "test-artifacts"
 if find_chromium() is None and os.environ.get("CI") != "true":
     pytest.skip("chromium is not installed (apt-get install chromium); CI installs it",
                 allow_module_level=True)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def http_ok(url: str) -> bool:

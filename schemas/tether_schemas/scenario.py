@@ -13,6 +13,7 @@ Integers are accepted where floats are expected.
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Literal
 
 import numpy as np
@@ -306,6 +307,11 @@ class Scenario(BaseModel):
     metrics: MetricsConfig = Field(
         default_factory=MetricsConfig, description="Cadence of the costlier per-tick metrics."
     )
+
+    def to_json(self) -> str:
+        """The resolved scenario as a file the loader reads back (aliases: a fault's
+        ``from``/``to``), with a final newline."""
+        return json.dumps(self.model_dump(mode="json", by_alias=True), indent=2) + "\n"
 
     @property
     def agent_ids(self) -> tuple[str, ...]:

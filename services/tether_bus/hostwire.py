@@ -42,7 +42,11 @@ def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
     starts = _array(msg.starts, _I8, "starts", (n + 1,))
     ostarts = _array(msg.obstacle_starts, _I8, "obstacle_starts", (n + 1,))
     neighbor = _array(msg.neighbor, _I8, "neighbor")
-    e, m = len(neighbor), _rows(msg.obstacle_rel, "obstacle_rel")
+    obstacle_rel = _array(msg.obstacle_rel, _F8, "obstacle_rel")
+    if obstacle_rel.size % 2:
+        raise WireError("not a HostSensorMsg: obstacle_rel is not (rows, 2) float64")
+    obstacle_rel = obstacle_rel.reshape(-1, 2)
+    e, m = len(neighbor), len(obstacle_rel)
     for name, s, total in (("starts", starts, e), ("obstacle_starts", ostarts, m)):
         if s[0] != 0 or s[-1] != total or np.any(np.diff(s) < 0):
             raise WireError(f"not a HostSensorMsg: {name} do not partition the rows")
@@ -53,7 +57,7 @@ def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
     informed = _array(msg.informed, np.dtype("u1"), "informed", (n,)).astype(bool)
     values = {"neighbor_rel": _array(msg.neighbor_rel, _F8, "neighbor_rel", (e, 2)),
               "neighbor_heading": _array(msg.neighbor_heading, _F8, "neighbor_heading", (e,)),
-              "obstacle_rel": _array(msg.obstacle_rel, _F8, "obstacle_rel", (m, 2)),
+              "obstacle_rel": obstacle_rel,
               "boundary": _array(msg.boundary, _F8, "boundary", (n, 2)),
               "heading": _array(msg.heading, _F8, "heading", (n,)),
               "position": _array(msg.position, _F8, "position", (n, 2))}
@@ -86,12 +90,6 @@ def commands_from(msg: HostCommandMsg) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def _bytes(a: np.ndarray, dtype: np.dtype[Any]) -> bytes:
     return np.ascontiguousarray(a, dtype=dtype).tobytes()
-
-
-def _rows(blob: bytes, name: str) -> int:
-    if len(blob) % 16:
-        raise WireError(f"not a HostSensorMsg: {name} is not (rows, 2) float64")
-    return len(blob) // 16
 
 
 def _array(blob: bytes, dtype: np.dtype[Any], name: str,

@@ -72,19 +72,11 @@ def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
     return bool(count == 1)
 
 
-def min_pair_distance(positions: FloatArray, close: tuple[np.ndarray, np.ndarray] | None = None,
-                      ) -> float:
-    """Smallest distance between two agents (inf for a single agent).
-
-    ``close``: pairs known to hold every pair within some radius (the sensor's); if
-    there is any, the nearest pair is among them.
-    """
+def min_pair_distance(positions: FloatArray) -> float:
+    """Smallest distance between two agents (inf for a single agent)."""
     n = len(positions)
     if n < 2:
         return float("inf")
-    if close is not None and len(close[0]):
-        i, j = close
-        return float(norms(positions[j] - positions[i]).min())
     if n <= DENSE_MAX:
         i, j = upper_pairs(n)
         return float(norms(positions[j] - positions[i]).min())

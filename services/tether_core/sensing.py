@@ -90,6 +90,7 @@ class SensorModel:
     obstacles: FloatArray  # (M, 2)
     informed: tuple[bool, ...]
     _obstacle_tree: Any = field(init=False, repr=False, compare=False)
+    _informed: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         tree = None
@@ -98,6 +99,7 @@ class SensorModel:
 
             tree = cKDTree(self.obstacles)
         object.__setattr__(self, "_obstacle_tree", tree)
+        object.__setattr__(self, "_informed", np.array(self.informed, dtype=bool))
 
     def neighbor_pairs(self, positions: FloatArray) -> Pairs:
         """Directed pairs (i, j), i != j, with |p_j - p_i| <= R_s, sorted by i then j."""
@@ -133,7 +135,7 @@ class SensorModel:
         pi, pj = self.neighbor_pairs(positions) if pairs is None else pairs
         agent, k = self.obstacle_pairs(positions) if obstacles is None else obstacles
         everyone = np.arange(n + 1)
-        informed = np.array(self.informed, dtype=bool)
+        informed = self._informed
         return BatchReading(
             tick=tick, t=t, agents=np.arange(n, dtype=np.intp),
             starts=np.searchsorted(pi, everyone).astype(np.intp), neighbor=pj.astype(np.intp),

@@ -161,11 +161,9 @@ def _status(targets: list[Target]) -> int:
 
 def print_commands(plan: Plan, scenario: Scenario) -> None:
     """What to type on each host, in order, to do what `up` would do."""
-    import json
 
     local = Path(f"{plan.run_id}.scenario.json")
-    local.write_text(json.dumps(scenario.model_dump(mode="json"), indent=2) + "\n",
-                     encoding="utf-8")
+    local.write_text(scenario.to_json(), encoding="utf-8")
     print(f"# Run {plan.run_id}. The resolved scenario is in ./{local}; copy it to each host:")
     for host in sorted({s.target.name for s in plan.services if s.stage > 0}):
         print(f"#   {host}: {plan.scenario_files[host]}")

@@ -9,7 +9,6 @@ that dies at start-up is reported at once, with its host and its log.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -117,7 +116,7 @@ def up(plan: Plan, scenario: Scenario, say: Say, progress: Progress | None = Non
     started: list[Service] = []
     skipped: set[str] = set()  # the recorder's token, if it died at start-up
     try:
-        data = (json.dumps(scenario.model_dump(mode="json"), indent=2) + "\n").encode()
+        data = scenario.to_json().encode()
         for host in sorted({s.target.name for s in plan.services if s.stage > 0}):
             plan.targets[host].put(plan.scenario_files[host], data,
                                    new_run=host == plan.hosts.world.host)

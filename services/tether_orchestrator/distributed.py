@@ -36,6 +36,7 @@ from tether_orchestrator.secure import ORCHESTRATOR, ROUTER, SecureBus
 from tether_orchestrator.starters import Child, Children, free_port, tether_command
 from tether_orchestrator.supervisor import Supervisor
 from tether_world.rundir import RunDirectory
+from tether_world.service import host_groups
 from tether_world.simulation import RunOutcome
 from tether_world.ticklog import LOG_NAME
 
@@ -204,10 +205,12 @@ def service_specs(
         lambda: _world_target(scenario, run_id, out, world_opts,
                               per_process if per_host_wire else 0),
     ))
+    # The world names the hosts of the per-host wire by the same rule (host_groups).
+    hosts = [h for h, _, _ in host_groups(scenario.agent_ids, per_process)]
     for g, ids in enumerate(agent_groups(scenario.agent_ids, per_process)):
         name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
         which = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
-        host = f"h{g}" if per_host_wire else None  # tether_world.service.host_groups' ids
+        host = hosts[g] if per_host_wire else None
         if host is not None:
             which = ["agents", "--ids", *ids, "--host", host]
         opts = child_opts if options_of is None else options_of(name)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from tether_core.geometry import norms
-from tether_core.sensing import close_pairs
+from tether_core.sensing import close_pairs_with_distance
 from tether_recorder.scene import (
     BROKEN,
     ESCAPE,
@@ -190,8 +190,7 @@ class FrameLogger:
     def _graph(self, frame: Frame, pos: np.ndarray) -> None:
         """Proximity edges: plain, in the escape region, formation edges, broken ones."""
         scene, n = self.scene, self.scene.n
-        i, j = close_pairs(pos, scene.sensing_radius)
-        d = norms(pos[j] - pos[i])
+        i, j, d = close_pairs_with_distance(pos, scene.sensing_radius)
         escape = d > scene.sensing_radius - scene.connectivity_buffer
         formation = np.isin(i * n + j, self.formation_codes)
 
@@ -269,7 +268,8 @@ class FrameLogger:
 
 def describe(msg: EventMsg) -> str:
     """One line for the text log: the kind, then the event's own fields."""
-    extra = {k: v for k, v in (msg.model_extra or {}).items()}
+    # Not the Unix time events.jsonl stamps on each line: the recording is on simulated time.
+    extra = {k: v for k, v in (msg.model_extra or {}).items() if k != "wall"}
     if msg.kind in ("edge_break", "edge_restore") and "agents" in extra:
         a, b = extra.pop("agents")
         d = extra.pop("distance", None)

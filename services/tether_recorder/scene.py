@@ -11,6 +11,7 @@ the world's, and the "UF" reads the right way up.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -122,6 +123,7 @@ class Scene:
         return colors
 
 
+@functools.cache  # the same few polylines every tick
 def unit_circle(segments: int = CIRCLE_SEGMENTS) -> np.ndarray:
     """(segments + 1, 2): a closed polyline of the unit circle."""
     a = np.linspace(0.0, 2.0 * np.pi, segments + 1)

@@ -93,7 +93,7 @@ def serve(options: ZenohOptions, *, tokens: bool = True, out: TextIO | None = No
                 visitors.on_transport, history=True))
             if tokens:
                 listeners.append(session.liveliness().declare_subscriber(
-                    f"{keys.ROOT}/**", visitors.on_token, history=True))
+                    keys.alive_all("*"), visitors.on_token, history=True))
             log(f"zid {session.info.zid()} listening on {listen_endpoints(options)}")
             while not stop.wait(0.5):  # wakes for signals: SIGTERM raises SystemExit here
                 pass

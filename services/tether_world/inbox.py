@@ -66,6 +66,9 @@ class CommandInbox:
         if idx is None:
             self._drop(key, "unknown_agent")
             return
+        if self.hosts:  # per-host wire: an agent's commands come in its host's message only
+            self._drop(key, "per_host_wire")
+            return
         try:
             command = command_of(payload)
         except WireError:

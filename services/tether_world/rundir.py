@@ -74,8 +74,7 @@ class RunDirectory:
 
     def write_scenario(self, scenario: Scenario) -> None:
         """The resolved scenario: every default filled, every start resolved."""
-        text = json.dumps(scenario.model_dump(mode="json", by_alias=True), indent=2)
-        (self.path / "scenario.json").write_text(text + "\n", encoding="utf-8")
+        (self.path / "scenario.json").write_text(scenario.to_json(), encoding="utf-8")
 
     def event(self, event: dict[str, Any]) -> None:
         """Append one event line and flush it to the OS, so a crash cannot lose it.

@@ -10,6 +10,7 @@ whoever else listens.
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -81,7 +82,8 @@ class World:
         self.events_pub = fast_publisher(session, keys.events(run_id))
         self._start = threading.Event()
         self._alive: set[str] = set()
-        self.liveliness_changes: list[tuple[str, bool]] = []  # drained into events per tick
+        # (agent, alive) since the last tick, drained into events; appended on zenoh's threads
+        self.liveliness_changes: collections.deque[tuple[str, bool]] = collections.deque()
         self._alive_changed = threading.Condition()
 
     # -- bus callbacks (zenoh threads) -------------------------------------------------
@@ -156,7 +158,7 @@ class World:
     def _report_liveliness(self) -> None:
         """agent_lost / agent_alive events for the token changes since the last tick."""
         while self.liveliness_changes:
-            agent, alive = self.liveliness_changes.pop(0)
+            agent, alive = self.liveliness_changes.popleft()
             if self.sim.tick > 0 or not alive:
                 self.emit({"tick": self.sim.tick, "t": self.sim.t, "agent": agent,
                            "kind": "agent_alive" if alive else "agent_lost"})
@@ -194,7 +196,7 @@ class World:
                                   self.inbox.index)
         for (_, lo, hi), pub in zip(self.hosts, self.host_pubs, strict=True):
             share = batch.rows(lo, hi)
-            cut = [k - lo for k in range(lo, hi) if k in tf.no_reading]
+            cut = [k - lo for k in tf.no_reading if lo <= k < hi]
             if cut:
                 share = share.without(cut)
             pub.put(pack(host_sensor_message(share)))
@@ -215,7 +217,7 @@ class World:
             return (f"the commands of {', '.join(late[:10])} did not come and the miss "
                     "policy is abort")
         control, phi, missing = assembled
-        dead = self.inbox.dead()
+        dead = self.inbox.dead() if missing else set()
         for k in missing:
             event = miss_event(sim, k, self.tick_faults, policy)
             if k in dead and event["cause"] == "deadline":
