@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from tether_bus import keys
-from tether_bus.codec import pack, sensor_message
+from tether_bus.agentwire import sensor_message
+from tether_bus.codec import pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import host_command_message, host_sensor_message
 from tether_orchestrator.distributed import agent_groups

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 import pytest
 from hypothesis import HealthCheck, settings
 
-from proctools import kill_all, tether_processes, wait_until
+from proctools import in_ci, kill_all, tether_processes, wait_until
 
 # Two cores are shared with the e2e tests; CI gets a few more examples than a laptop run.
 settings.register_profile(
@@ -18,7 +18,7 @@ settings.register_profile(
 settings.register_profile(
     "ci", max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
-settings.load_profile("ci" if os.environ.get("CI") else "default")
+settings.load_profile("ci" if in_ci() else "default")
 
 # Marks every process this suite starts (see tests/proctools.py).
 os.environ.setdefault("TETHER_TEST_SUITE", uuid.uuid4().hex)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tether_core.sensing import SensorModel, SensorReading
+from tether_core.reading import SensorReading
+from tether_core.sensing import SensorModel
 
 
 def reading_for(

@@ -7,7 +7,8 @@ can send to them, and nothing here leaves the box. Names carry a random
 suffix, so parallel runs and leftovers of a crashed run never clash.
 
 :meth:`Lab.close` kills every process in the namespaces and removes links,
-namespaces and bridge, whatever state they are in.
+namespaces and bridge, whatever state they are in. :func:`require` skips a test
+where namespaces cannot be made, and fails it under CI, which must make them.
 """
 
 from __future__ import annotations
@@ -20,6 +21,10 @@ import signal
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import pytest
+
+from proctools import in_ci
 
 SUBNET = "198.18.0"
 PREFIX = 24
@@ -52,6 +57,22 @@ def probe() -> None:
         ip("link", "del", veth, check=False)
         ip("link", "del", bridge, check=False)
         ip("netns", "del", ns, check=False)
+
+
+def require() -> None:
+    """Return if namespaces can be made here. Otherwise skip the test with the reason,
+    or, under CI (proctools.in_ci), fail it: CI runs .ci/run as root with iproute2, so
+    a namespace refused there (no CAP_NET_ADMIN, no `ip`) is a broken CI machine, not a
+    test to skip."""
+    try:
+        probe()
+    except Unavailable as exc:
+        reason = str(exc)
+    else:
+        return
+    if in_ci():
+        pytest.fail(f"CI must be able to make network namespaces: {reason}", pytrace=False)
+    pytest.skip(f"network namespaces are not available here: {reason}")
 
 
 @dataclass

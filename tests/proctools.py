@@ -1,4 +1,5 @@
-"""Helpers for end-to-end tests: find Tether processes, wait on conditions with deadlines."""
+"""Helpers for end-to-end tests: find Tether processes, wait on conditions with deadlines,
+tell a CI run from a person's."""
 
 from __future__ import annotations
 
@@ -12,6 +13,14 @@ from pathlib import Path
 # Every process a test suite starts inherits this marker (conftest.py sets it), so the
 # orphan checks see only their own suite's processes, never a concurrent suite's.
 SUITE_MARKER = "TETHER_TEST_SUITE"
+
+
+def in_ci() -> bool:
+    """True under CI: the environment variable CI is set to anything but "", "0", "false"
+    or "no" (CI services set CI=true; .ci/run sets it when a person runs it by hand).
+    Under CI a capability a test needs (network namespaces, chromium) must be there: a
+    test fails without it instead of skipping."""
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 
 
 def tether_processes() -> dict[int, str]:

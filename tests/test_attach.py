@@ -11,21 +11,19 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
-import yaml
 
 from proctools import kill_all, leftovers, wait_until
+from runkit import assert_same_trajectory
+from scenkit import paper
 from tether_bus.config import ZenohOptions
 from tether_core.errors import SimulationError
 from tether_orchestrator.attach import run_attached
-from tether_orchestrator.inprocess import run_inprocess
 from tether_orchestrator.starters import free_port
 from tether_schemas.loading import parse_scenario
 from tether_world.rundir import RunDirectory
 
 pytestmark = pytest.mark.e2e
-ROOT = Path(__file__).resolve().parent.parent
 
 
 class Services:
@@ -76,10 +74,9 @@ class Services:
 
 @pytest.fixture
 def services(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Services]:
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = getattr(request, "param", 2.0)
-    doc["time"]["realtime"] = 5.0 if doc["time"]["duration"] > 2.0 else 0.0
-    doc["agents"] = doc["agents"][:4]
+    duration = getattr(request, "param", 2.0)
+    doc = paper("unicycle_rendezvous", duration, agents=4,
+                realtime=5.0 if duration > 2.0 else 0.0)
     s = Services(tmp_path, doc, f"attach-{os.getpid()}-{request.node.name[-12:]}")
     try:
         yield s
@@ -98,10 +95,7 @@ def test_by_hand_through_a_router_equals_the_inprocess_run(services: Services) -
     assert metrics["startup_s"] > 0
     for name in ("world", "r0", "r1", "r2", "r3"):  # they end by themselves after run_stop
         assert services.processes[name].wait(timeout=30) == 0, services.log(name)
-    reference = run_inprocess(parse_scenario(services.doc))[0].trajectory()
-    got = np.load(services.run_dir / "trajectory.npz")
-    for key in ("t", "pose", "control"):
-        assert got[key].tobytes() == reference[key].tobytes(), key
+    assert_same_trajectory(services.run_dir, services.doc)
 
 
 def test_the_missing_services_are_named(services: Services) -> None:

@@ -3,27 +3,52 @@
 from __future__ import annotations
 
 import math
+import threading
+import time
+from typing import Any
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from tether_bus import keys
-from tether_bus.codec import (
-    WireError,
-    command_message,
-    decode,
-    pack,
-    reading_from,
-    sensor_message,
-)
+from tether_bus.agentwire import command_message, reading_from, sensor_message
+from tether_bus.codec import WireError, decode, pack
 from tether_core.controllers import Command
-from tether_core.sensing import SensorReading
+from tether_core.reading import SensorReading
 from tether_schemas.wire import CommandMsg, SensorMsg
 from tether_world.inbox import CommandInbox
 
 RUN = "demo-0001"
 finite = st.floats(allow_nan=False, allow_infinity=False)
+# A wait that "returns at once" must end within AT_ONCE s, far below the 30 s deadline it
+# is given and far above the scheduling delays of a loaded 2-core machine.
+AT_ONCE = 5.0
+
+
+def timed_wait(inbox: CommandInbox, timeout: float, then: Any = None,
+               after: float = 0.0) -> tuple[dict[int, Command], float]:
+    """``inbox.wait(timeout)`` in a thread: what it returned and how long it took; with
+    ``then``, call it ``after`` s into the wait (from this thread). Fails if the wait
+    has not ended AT_ONCE s after it should have (a wait that never ends)."""
+    out: dict[str, Any] = {}
+    started = threading.Event()
+
+    def waiter() -> None:
+        start = time.monotonic()
+        started.set()
+        out["got"] = inbox.wait(timeout)
+        out["took"] = time.monotonic() - start
+
+    thread = threading.Thread(target=waiter, daemon=True)
+    thread.start()
+    if then is not None:
+        started.wait()
+        time.sleep(after)  # so ``then`` comes at least ``after`` s after the wait began
+        then()
+    thread.join(timeout + AT_ONCE)
+    assert not thread.is_alive(), f"wait({timeout:g}) still waiting after {timeout + AT_ONCE:g} s"
+    return out["got"], out["took"]
 
 
 def test_keys_follow_the_design() -> None:
@@ -84,7 +109,8 @@ def test_inbox_accepts_each_agents_first_command_for_the_tick() -> None:
     got = inbox.wait(0.0)
     assert list(got) == [0] and got[0].control == (0.5, -0.5)
     inbox.offer(keys.command(RUN, "a1"), command(3))
-    assert sorted(inbox.wait(1.0)) == [0, 1]
+    got, took = timed_wait(inbox, 30.0)
+    assert sorted(got) == [0, 1] and took < AT_ONCE  # every command in: no wait
     drops = {(reason, count) for _, reason, count in inbox.take_drops()}
     assert drops == {("duplicate", 1), ("stale_tick", 1), ("future_tick", 1),
                      ("unknown_agent", 1), ("malformed", 1)}
@@ -95,7 +121,14 @@ def test_inbox_wait_returns_on_stop() -> None:
     inbox = CommandInbox(RUN, ("a0",))
     inbox.open(0)
     inbox.request_stop("because")
-    assert inbox.wait(30.0) == {} and inbox.stop_reason == "because"
+    got, took = timed_wait(inbox, 30.0)
+    assert got == {} and inbox.stop_reason == "because" and took < AT_ONCE
+    # A stop asked while the world waits ends the wait then, not at the deadline.
+    inbox = CommandInbox(RUN, ("a0",))
+    inbox.open(0)
+    got, took = timed_wait(inbox, 30.0, then=lambda: inbox.request_stop("later"), after=0.3)
+    assert got == {} and inbox.stop_reason == "later"
+    assert 0.3 <= took < 0.3 + AT_ONCE
 
 
 def test_inbox_does_not_wait_for_a_dead_agent() -> None:
@@ -103,9 +136,17 @@ def test_inbox_does_not_wait_for_a_dead_agent() -> None:
     inbox.open(0)
     inbox.offer(keys.command(RUN, "a0"), command(0))
     inbox.set_alive("a1", False)
-    assert list(inbox.wait(30.0)) == [0]  # returns at once, not after 30 s
+    got, took = timed_wait(inbox, 30.0)
+    assert list(got) == [0] and took < AT_ONCE  # returns at once, not after 30 s
     assert inbox.dead() == {1}
     inbox.set_alive("a1", True)
     inbox.open(1)
     inbox.offer(keys.command(RUN, "a0"), command(1))
-    assert list(inbox.wait(0.05)) == [0]  # a1 is alive again: waited for (until the deadline)
+    got, took = timed_wait(inbox, 0.3)
+    assert list(got) == [0]  # a1 is alive again: waited for, until the deadline
+    assert 0.3 <= took < 0.3 + AT_ONCE
+    # An agent that dies while the world waits for it ends the wait then.
+    inbox.open(2)
+    inbox.offer(keys.command(RUN, "a0"), command(2))
+    got, took = timed_wait(inbox, 30.0, then=lambda: inbox.set_alive("a1", False), after=0.3)
+    assert list(got) == [0] and 0.3 <= took < 0.3 + AT_ONCE

@@ -11,13 +11,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
+from runkit import assert_made_as_asked
+from scenkit import paper
+
 RUN = [sys.executable, "-m", "tether_cli.main", "run"]
 
 
 def short(tmp_path: Path) -> Path:
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = 10.0
+    doc = paper("unicycle_rendezvous", 10.0)
     path = tmp_path / "short.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
@@ -44,10 +45,12 @@ def on_a_terminal(argv: list[str], cwd: Path) -> tuple[int, str]:
 
 @pytest.mark.parametrize("mode", [["--inprocess"], []], ids=["inprocess", "distributed"])
 def test_progress_on_a_terminal_and_a_summary(tmp_path: Path, mode: list[str]) -> None:
-    code, screen = on_a_terminal([*RUN, str(short(tmp_path)), "--out", "out", *mode], tmp_path)
+    path = short(tmp_path)
+    code, screen = on_a_terminal([*RUN, str(path), "--out", "out", *mode], tmp_path)
     assert code == 0, screen
     assert "tick " in screen and "/100" in screen
     assert "converged" in screen and "Run directory" in screen
+    assert_made_as_asked(tmp_path / "out", yaml.safe_load(path.read_text()), *mode)
 
 
 def test_no_progress_on_a_pipe_and_a_default_run_directory(tmp_path: Path) -> None:

@@ -10,20 +10,18 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 import yaml
 
 from proctools import wait_until
+from runkit import assert_same_trajectory
+from scenkit import ROOT, SCENARIOS, paper
 from tether_deploy import remote
 from tether_deploy.hosts import HostsError, HostsFile, check_against, load_hosts
 from tether_deploy.plan import make_plan
 from tether_deploy.transport import Target
-from tether_orchestrator.inprocess import run_inprocess
 from tether_orchestrator.starters import free_port
-from tether_schemas.loading import parse_scenario
 
-ROOT = Path(__file__).resolve().parent.parent
 DEPLOY = str(ROOT / "deploy" / "tether-deploy")
 AGENTS = ("r0", "r1", "r2", "r3")
 GOOD: dict[str, Any] = {
@@ -124,7 +122,7 @@ def test_missing_sections_and_non_yaml(tmp_path: Path) -> None:
 
 def test_bad_input_exits_2_naming_the_field_without_a_traceback(tmp_path: Path) -> None:
     (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(changed(**{"agents.1.host": "nowhere"})))
-    scenario = ROOT / "scenarios" / "unicycle_rendezvous.yaml"
+    scenario = SCENARIOS / "unicycle_rendezvous.yaml"
     done = subprocess.run([DEPLOY, "up", str(tmp_path / "hosts.yaml"), str(scenario)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
@@ -134,8 +132,7 @@ def test_bad_input_exits_2_naming_the_field_without_a_traceback(tmp_path: Path) 
 
 def test_print_shows_each_hosts_command_in_order(tmp_path: Path) -> None:
     (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(GOOD))
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["agents"] = doc["agents"][:4]
+    doc = paper("unicycle_rendezvous", agents=4)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
     done = subprocess.run([DEPLOY, "up", "hosts.yaml", "s.yaml", "--print", "--run", "lab-7"],
                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
@@ -203,9 +200,7 @@ def processes_under(path: Path) -> list[int]:
 
 @pytest.mark.e2e
 def test_up_and_down_on_this_machine(tmp_path: Path) -> None:
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = 2.0
-    doc["agents"] = doc["agents"][:4]
+    doc = paper("unicycle_rendezvous", 2.0, agents=4)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
     port = free_port()
     hosts = {"log_dir": str(tmp_path / "hosts"),
@@ -219,9 +214,7 @@ def test_up_and_down_on_this_machine(tmp_path: Path) -> None:
                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
         assert up.returncode == 0, up.stdout + up.stderr
         assert "logs in " + str(tmp_path / "hosts" / "b") in up.stdout
-        reference = run_inprocess(parse_scenario(doc))[0].trajectory()
-        got = np.load(tmp_path / "run" / "trajectory.npz")
-        assert all(got[k].tobytes() == reference[k].tobytes() for k in ("t", "pose", "control"))
+        assert_same_trajectory(tmp_path / "run", doc)
         assert (tmp_path / "hosts" / "b" / "agent-r3.log").exists()
         again = subprocess.run([DEPLOY, "up", "hosts.yaml", "s.yaml", "-q", "--out", "run"],
                                capture_output=True, text=True, timeout=120, cwd=tmp_path)
@@ -244,7 +237,7 @@ def test_a_service_that_dies_at_start_is_named_with_its_host_and_log(tmp_path: P
              "router": {"host": "a", "port": port, "listen": [f"tcp/127.0.0.1:{port}"]},
              "world": {"host": "a"}, "agents": [{"host": "b"}]}
     (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(hosts))
-    scenario = ROOT / "scenarios" / "unicycle_rendezvous.yaml"
+    scenario = SCENARIOS / "unicycle_rendezvous.yaml"
     try:
         up = subprocess.run([DEPLOY, "up", "hosts.yaml", str(scenario), "-q"],
                             capture_output=True, text=True, timeout=120, cwd=tmp_path)

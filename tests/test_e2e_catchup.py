@@ -20,12 +20,12 @@ from pathlib import Path
 import pytest
 
 from proctools import wait_until
+from rrdkit import verify
 from test_e2e_recorder import recorder_pid, small
 from test_router import (
     Router,
     router,  # noqa: F401  (the fixture)
 )
-from tether_recorder.readback import verify
 from tether_world.ticklog import LOG_NAME, read_log
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]

@@ -10,13 +10,15 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import yaml
 
 from proctools import wait_until
-from runkit import assert_same_trajectory, tether
+from runkit import ROOT, assert_made_as_asked, assert_same_trajectory, tether
+from scenkit import paper
 from tether_bus.config import ZenohOptions
 from tether_core.errors import SimulationError
 from tether_orchestrator import distributed
@@ -27,15 +29,10 @@ from tether_schemas.loading import parse_scenario
 from tether_world.rundir import RunDirectory
 
 pytestmark = [pytest.mark.e2e, pytest.mark.usefixtures("no_orphans")]
-ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = ROOT / "scenarios"
 
 
-def small(duration: float = 2.0, n: int = 4) -> dict:  # type: ignore[type-arg]
-    doc = yaml.safe_load((SCENARIOS / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = duration
-    doc["agents"] = doc["agents"][:n]
-    return doc
+def small(duration: float = 2.0, n: int = 4, realtime: float | None = None) -> dict[str, Any]:
+    return paper("unicycle_rendezvous", duration, agents=n, realtime=realtime)
 
 
 def test_full_small_run_from_the_command_line(tmp_path: Path) -> None:
@@ -52,6 +49,7 @@ def test_full_small_run_from_the_command_line(tmp_path: Path) -> None:
     assert metrics["ticks"] == 20 and metrics["missed_deadlines"] == 0
     events = [json.loads(x)["kind"] for x in (run / "events.jsonl").read_text().splitlines()]
     assert events[0] == "run_start" and events[-1] == "run_stop"
+    assert_made_as_asked(run, doc)
     assert_same_trajectory(run, doc)
     assert "Traceback" not in result.stderr
 
@@ -64,6 +62,8 @@ def test_agents_per_process(tmp_path: Path, per_process: int) -> None:
     assert outcome.status == "completed"
     hosts = sorted(p.name for p in (tmp_path / "logs").iterdir())
     assert len(hosts) == 1 + -(-6 // per_process)  # the world and the agent processes
+    assert_made_as_asked(tmp_path, doc, "--agents-per-process", str(per_process),
+                         "--no-recorder")  # run_distributed starts no recorder unless asked
     assert_same_trajectory(tmp_path, doc)
 
 
@@ -82,8 +82,7 @@ def test_liveliness_deadline_names_the_missing_agents(tmp_path: Path,
 
 
 def test_a_killed_agent_is_restarted_and_the_run_completes(tmp_path: Path) -> None:
-    doc = small(duration=25.0)
-    doc["time"]["realtime"] = 5.0  # 5 s of wall time: room for a kill and a restart
+    doc = small(duration=25.0, realtime=5.0)  # 5 s of wall time: room for a kill and a restart
     started: list[Children] = []
     killed = threading.Event()
 
@@ -104,6 +103,7 @@ def test_a_killed_agent_is_restarted_and_the_run_completes(tmp_path: Path) -> No
     assert any(e["kind"] == "agent_alive" and e["agent"] == "r1" for e in events)
     traj = np.load(tmp_path / "trajectory.npz")
     assert traj["pose"].shape[0] == 251
+    assert_made_as_asked(tmp_path, doc, "--no-recorder", restarts=1)
 
 
 @pytest.mark.parametrize("fault", [
@@ -111,8 +111,7 @@ def test_a_killed_agent_is_restarted_and_the_run_completes(tmp_path: Path) -> No
     {"kind": "stall_agent", "agent": "r2", "at": 1.0, "duration": 1.5},
 ], ids=["kill_agent", "stall_agent"])
 def test_process_faults_from_the_scenario(tmp_path: Path, fault: dict) -> None:  # type: ignore[type-arg]
-    doc = small(duration=20.0)
-    doc["time"]["realtime"] = 5.0
+    doc = small(duration=20.0, realtime=5.0)
     doc["lockstep"] = {"deadline": 0.3, "on_miss": "hold"}
     doc["faults"] = [fault]
     path = tmp_path / "s.yaml"
@@ -121,6 +120,7 @@ def test_process_faults_from_the_scenario(tmp_path: Path, fault: dict) -> None: 
     assert result.returncode == 0, result.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["status"] == "completed" and metrics["ticks"] == 200
+    assert_made_as_asked(tmp_path / "run", doc, restarts=int(fault["kind"] == "kill_agent"))
     events = [json.loads(x) for x in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
     kinds = [e["kind"] for e in events]
     assert "fault_injected" in kinds
@@ -149,12 +149,12 @@ def test_two_runs_at_once_do_not_disturb_each_other(tmp_path: Path) -> None:
     for p in procs:
         assert p.wait(timeout=120) == 0
     for k, doc in enumerate(docs):
+        assert_made_as_asked(tmp_path / f"run{k}", doc)
         assert_same_trajectory(tmp_path / f"run{k}", copy.deepcopy(doc))
 
 
 def test_ctrl_c_stops_the_run_cleanly(tmp_path: Path) -> None:
-    doc = small(duration=60.0)
-    doc["time"]["realtime"] = 5.0
+    doc = small(duration=60.0, realtime=5.0)
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump(doc))
     out = tmp_path / "run"
@@ -182,8 +182,7 @@ def test_malformed_bus_traffic_is_dropped_and_changes_nothing(tmp_path: Path) ->
     from tether_bus.config import open_session
     from tether_orchestrator.starters import free_port
 
-    doc = small(duration=4.0)
-    doc["time"]["realtime"] = 4.0  # ~1 s of wall time for the flood to land in
+    doc = small(duration=4.0, realtime=4.0)  # ~1 s of wall time for the flood to land in
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump(doc))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -211,6 +210,7 @@ def test_malformed_bus_traffic_is_dropped_and_changes_nothing(tmp_path: Path) ->
                 rogue.put(keys.command(run, "r1"), payload)
             rogue.put(keys.command(run, "intruder"), bad[3])
         assert proc.wait(timeout=120) == 0
+    assert_made_as_asked(tmp_path / "run", doc, "-e", endpoint)
     assert_same_trajectory(tmp_path / "run", doc)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["commands_dropped"] >= 1200
@@ -220,8 +220,7 @@ def test_malformed_bus_traffic_is_dropped_and_changes_nothing(tmp_path: Path) ->
 
 
 def test_a_killed_world_leaves_a_finished_run_directory(tmp_path: Path) -> None:
-    doc = small(duration=60.0)
-    doc["time"]["realtime"] = 5.0
+    doc = small(duration=60.0, realtime=5.0)
     started: list[Children] = []
     killed = threading.Event()
 

@@ -6,15 +6,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import yaml
 
 from runkit import assert_same_trajectory, run_document
+from scenkit import PAPER_NAMES, paper
 from tether_orchestrator.sweep import seeded_variant
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
-ROOT = Path(__file__).resolve().parent.parent
-CASES = [(name, seed) for name in ("uf_formation", "unicycle_rendezvous")
-         for seed in (None, 0, 1, 2, 3, 4)]
+CASES = [(name, seed) for name in PAPER_NAMES for seed in (None, 0, 1, 2, 3, 4)]
 
 
 @pytest.mark.parametrize("per_process", [1, 4], ids=["process-per-agent", "hosts-of-4"])
@@ -22,7 +20,7 @@ CASES = [(name, seed) for name in ("uf_formation", "unicycle_rendezvous")
                          ids=[f"{n}-{'file' if s is None else f'seed{s}'}" for n, s in CASES])
 def test_distributed_equals_inprocess(tmp_path: Path, name: str, seed: int | None,
                                       per_process: int) -> None:
-    doc = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
+    doc = paper(name)
     if seed is not None:
         doc = seeded_variant(doc, seed)
     out = run_document(doc, tmp_path, "--agents-per-process", str(per_process))

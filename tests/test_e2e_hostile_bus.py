@@ -23,7 +23,8 @@ import yaml
 from pydantic import BaseModel
 
 from proctools import kill_all, leftovers
-from runkit import ROOT, assert_same_trajectory
+from runkit import ROOT, assert_made_as_asked, assert_same_trajectory
+from scenkit import paper
 from tether_bus.codec import WireError, decode, pack
 from tether_orchestrator.starters import free_port
 from tether_schemas.wire import CommandMsg, ControlMsg, EventMsg, SensorMsg, StateMsg
@@ -198,9 +199,8 @@ def plan(seed: int) -> list[tuple[str, bytes, bool]]:
 
 
 def test_garbage_on_every_key_changes_nothing(tmp_path: Path) -> None:
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"].update(duration=TICKS * 0.1, realtime=2.0)  # ~2 s of wall time to flood
-    doc["agents"] = doc["agents"][: len(AGENTS)]
+    doc = paper("unicycle_rendezvous", TICKS * 0.1, agents=len(AGENTS),
+                realtime=2.0)  # ~2 s of wall time to flood
     scenario = tmp_path / "s.yaml"
     scenario.write_text(yaml.safe_dump(doc))
     (tmp_path / "plan.msgpack").write_bytes(msgpack.packb(plan(seed=6), use_bin_type=True))
@@ -223,6 +223,7 @@ def test_garbage_on_every_key_changes_nothing(tmp_path: Path) -> None:
     assert sent["command"] >= 1000 and sent["sent"] > sent["command"], sent
     assert sent["replayed"] >= 20, sent
 
+    assert_made_as_asked(out, doc, "-e", endpoint)
     assert_same_trajectory(out, doc)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed" and metrics["missed_deadlines"] == 0

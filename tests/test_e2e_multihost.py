@@ -5,36 +5,32 @@ split over two more, the orchestrator in a fifth and a live viewer in a sixth;
 every address is in 198.18.0.0/24 and nothing is reachable from outside. The
 trajectory must equal the in-process run's, bit for bit. Needs root (or
 CAP_NET_ADMIN) and iproute2; skipped, with the reason, where namespaces are
-not allowed.
+not allowed, except under CI, where that is a failure (netlab.require).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
-from netlab import Lab, Unavailable, probe
+import netlab
+from netlab import Lab
 from proctools import wait_until
-from tether_cli.main import MODULE_COMMANDS
-from tether_orchestrator.inprocess import run_inprocess
+from runkit import ROOT, assert_same_trajectory
+from scenkit import paper
 from tether_schemas.loading import parse_scenario
 from tether_world.rundir import RunDirectory
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
-ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 RERUN = str(Path(sys.executable).parent / "rerun")
 DEPLOY = str(ROOT / "deploy" / "tether-deploy")
-HAS_RECORDER = "recorder" in MODULE_COMMANDS
-NO_RECORDER = "`tether recorder` is not in tether_cli.main.MODULE_COMMANDS yet"
 ROLES = ("hub", "sim", "e1", "e2", "ctl", "view")
 
 
@@ -42,12 +38,7 @@ ROLES = ("hub", "sim", "e1", "e2", "ctl", "view")
 def lab() -> Iterator[Lab]:
     """Six namespaces; everything started in them is killed and every link removed,
     whatever the test did."""
-    try:
-        probe()
-    except Unavailable as exc:
-        if "not installed" in str(exc) and os.environ.get("CI"):
-            raise  # CI must have iproute2 (.ci/run installs it): do not skip silently there
-        pytest.skip(f"network namespaces are not available here: {exc}")
+    netlab.require()
     lab = Lab()
     try:
         for role in ROLES:
@@ -58,18 +49,7 @@ def lab() -> Iterator[Lab]:
 
 
 def small_scenario() -> dict:  # type: ignore[type-arg]
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = 2.0
-    doc["agents"] = doc["agents"][:4]
-    return doc
-
-
-def assert_same_trajectory(run_dir: Path, doc: dict) -> None:  # type: ignore[type-arg]
-    reference = run_inprocess(parse_scenario(doc))[0].trajectory()
-    got = np.load(run_dir / "trajectory.npz")
-    for key in ("t", "pose", "control"):
-        assert got[key].tobytes() == reference[key].tobytes(), f"{key} differs"
-    assert list(got["agent_ids"]) == list(reference["agent_ids"])
+    return paper("unicycle_rendezvous", 2.0, agents=4)
 
 
 def test_services_started_by_hand_on_four_hosts(lab: Lab, tmp_path: Path) -> None:
@@ -93,25 +73,23 @@ def test_services_started_by_hand_on_four_hosts(lab: Lab, tmp_path: Path) -> Non
     lab.start("hub", [PY, "-m", "tether_router.cli", "-l", endpoint], logs / "router.log")
     wait_until(lambda: "listening" in (logs / "router.log").read_text(), 30, "the router")
     services = [lab.start("sim", [*tether("world"), "--out", str(run_dir)], logs / "world.log")]
-    if HAS_RECORDER:
-        services.append(lab.start("sim", [
-            *tether("recorder"), "--out", str(run_dir), "--viewer", "serve",
-            "--viewer-bind", a["sim"], "--viewer-port", "9876", "--linger", "2"],
-            logs / "recorder.log"))
+    services.append(lab.start("sim", [
+        *tether("recorder"), "--out", str(run_dir), "--viewer", "serve",
+        "--viewer-bind", a["sim"], "--viewer-port", "9876", "--linger", "2"],
+        logs / "recorder.log"))
     services.append(lab.start("e1", tether("agents", "--ids", "r0", "r1"), logs / "e1.log"))
     services += [lab.start("e2", tether("agent", "--id", r), logs / f"{r}.log")
                  for r in ("r2", "r3")]
-    viewer = None
-    if HAS_RECORDER:  # attach once the recorder serves (it buffers: nothing is missed)
-        wait_until(lambda: "attach viewers" in (logs / "recorder.log").read_text(), 60,
-                   "the recorder's gRPC server")
-        viewer = lab.start("view", [RERUN, "--port", "9877", "--save", str(tmp_path / "recv.rrd"),
-                                    f"rerun+http://{a['sim']}:9876/proxy"], logs / "viewer.log")
-    flags = ["--expect-recorder"] if HAS_RECORDER else []
+    # The viewer attaches once the recorder serves (it buffers: nothing is missed).
+    wait_until(lambda: "attach viewers" in (logs / "recorder.log").read_text(), 60,
+               "the recorder's gRPC server")
+    viewer = lab.start("view", [RERUN, "--port", "9877", "--save", str(tmp_path / "recv.rrd"),
+                                f"rerun+http://{a['sim']}:9876/proxy"], logs / "viewer.log")
     report = tmp_path / "ctl"
     driver = subprocess.run(
         lab.argv("ctl", PY, "-m", "tether_cli.main", "run", scenario, "--attach", "--run", run_id,
-                 "-m", "client", "-e", endpoint, "--out", str(report), "-q", *flags),
+                 "-m", "client", "-e", endpoint, "--out", str(report), "-q",
+                 "--expect-recorder"),
         capture_output=True, text=True, timeout=120)
     assert driver.returncode == 0, driver.stderr
     metrics = json.loads((report / "metrics.json").read_text())
@@ -122,8 +100,6 @@ def test_services_started_by_hand_on_four_hosts(lab: Lab, tmp_path: Path) -> Non
     joins = [x for x in (logs / "router.log").read_text().splitlines() if "join client" in x]
     for role in ("sim", "e1", "e2", "ctl"):  # the router names each host's clients
         assert any(f" from tcp/{a[role]}:" in x for x in joins), (role, joins)
-    if viewer is None:
-        pytest.skip(f"recorder and live viewer not tested: {NO_RECORDER}")
     assert viewer.wait(timeout=60) == 0, (logs / "viewer.log").read_text()
     assert (tmp_path / "recv.rrd").stat().st_size > 1000
     verify = subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "recv.rrd")],
@@ -145,9 +121,8 @@ def test_deploy_script_up_and_down_in_peer_mode(lab: Lab, tmp_path: Path) -> Non
         "router": {"host": "hub"},
         "world": {"host": "sim"},
         "agents": [{"host": "e1", "ids": ["r0", "r1"], "per_process": 2}, {"host": "e2"}],
+        "recorder": {"host": "sim"},
     }
-    if HAS_RECORDER:
-        hosts["recorder"] = {"host": "sim"}
     (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(hosts))
     out = tmp_path / "run"
     up = subprocess.run(lab.argv("ctl", DEPLOY, "up", str(tmp_path / "hosts.yaml"),
@@ -156,8 +131,7 @@ def test_deploy_script_up_and_down_in_peer_mode(lab: Lab, tmp_path: Path) -> Non
     assert up.returncode == 0, up.stdout + up.stderr
     assert_same_trajectory(out, doc)
     assert "router keeps running" in up.stdout
-    if HAS_RECORDER:
-        assert (out / "recording.rrd").stat().st_size > 1000
+    assert (out / "recording.rrd").stat().st_size > 1000
     down = subprocess.run([DEPLOY, "down", str(tmp_path / "hosts.yaml")], capture_output=True,
                           text=True, timeout=60)
     assert down.returncode == 0, down.stdout + down.stderr

@@ -21,8 +21,8 @@ import pytest
 import yaml
 
 from proctools import wait_until
+from rrdkit import recordings, ticks_by_entity, verify
 from tether_orchestrator.starters import free_port
-from tether_recorder.readback import recordings, ticks_by_entity, verify
 from tether_recorder.viewer import rerun_executable
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]

@@ -12,16 +12,16 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tether_bus.codec import (
-    WireError,
+from tether_bus.agentwire import (
     command_from,
     command_message,
-    decode,
-    pack,
+    command_of,
     reading_from,
+    reading_of,
     sensor_message,
+    sensor_payloads,
 )
-from tether_bus.fastpath import command_of, reading_of, sensor_payloads
+from tether_bus.codec import WireError, decode, pack
 from tether_core.controllers import Command
 from tether_schemas.loading import load_scenario
 from tether_schemas.wire import CommandMsg, SensorMsg

@@ -7,14 +7,13 @@ import json
 from pathlib import Path
 
 import pytest
-import yaml
 
 from runkit import assert_same_trajectory, run_document
+from scenkit import paper
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
 from tether_world.rundir import RunDirectory
 
-ROOT = Path(__file__).resolve().parent.parent
 FAULTS = [
     {"kind": "drop_messages", "agent": "r1", "channel": "sensor", "probability": 0.5,
      "from": 1.0, "to": 3.0},
@@ -26,8 +25,7 @@ FAULTS = [
 
 
 def faulty(duration: float = 4.0) -> dict:  # type: ignore[type-arg]
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = duration
+    doc = paper("unicycle_rendezvous", duration)
     doc["faults"] = copy.deepcopy(FAULTS)
     doc["noise"] = {"range_std": 0.01, "bearing_std": 0.005}
     return doc

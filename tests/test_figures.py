@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
+from rrdkit import static_entities
 from tether_cli.main import main as tether
 from tether_figures.field import compute_field
 from tether_figures.plot import FIGURES
 from tether_orchestrator.inprocess import run_inprocess
-from tether_recorder.readback import static_entities
 from tether_schemas.loading import parse_scenario
 from tether_schemas.scenario import Scenario
 from tether_world.rundir import RunDirectory

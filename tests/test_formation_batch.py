@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tether_core.batch import from_readings
-from tether_core.controllers import formation_params
+from tether_agent.registry import formation_params
 from tether_core.formation import formation_control
 from tether_core.formation_batch import FormationBatch
+from tether_core.reading import from_readings
 from tether_schemas.scenario import Scenario
 from tether_world.simulation import Simulation
 

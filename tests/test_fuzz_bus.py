@@ -21,7 +21,7 @@ from pydantic import BaseModel
 from tether_bus import keys
 from tether_bus.codec import MAX_PAYLOAD, WireError, decode, pack
 from tether_bus.hostwire import batch_from, commands_from, host_sensor_message
-from tether_core.batch import BatchReading
+from tether_core.reading import BatchReading
 from tether_schemas.wire import (
     CommandMsg,
     ControlMsg,

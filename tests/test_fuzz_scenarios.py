@@ -27,12 +27,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from proctools import leftovers, tether_processes
+from scenkit import PAPER_NAMES, paper
 from tether_core.errors import Problem, ScenarioError
 from tether_schemas.loading import MAX_FILE_BYTES, parse_scenario, read_document, validate_file
 from tether_schemas.scenario import Scenario
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = {p.stem: yaml.safe_load(p.read_text()) for p in sorted((ROOT / "scenarios").glob("*.yaml"))}
+PAPER = {name: paper(name) for name in PAPER_NAMES}
 FAULTY = copy.deepcopy(PAPER["unicycle_rendezvous"])
 FAULTY.update(
     faults=[

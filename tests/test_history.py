@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from proctools import wait_until
+from tether_agent.registry import make_controller
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, open_session
-from tether_core.controllers import make_controller
 from tether_core.metrics import SERIES
 from tether_orchestrator.starters import free_port
 from tether_recorder.catchup import HistoryClient, events_of, states_of

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import socket
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -12,17 +13,21 @@ import numpy as np
 import pytest
 import yaml
 
-from tether_bus.codec import pack
+from rrdkit import recordings, static_entities, ticks_by_entity, verify
+from tether_bus.codec import decode, pack
 from tether_orchestrator.inprocess import run_inprocess
 from tether_recorder import service
+from tether_recorder.catchup import CatchUp
 from tether_recorder.frames import FrameLogger, describe, strips_arrow
-from tether_recorder.offline import record_run_dir, states_of
+from tether_recorder.offline import record_run_dir
 from tether_recorder.options import ViewerOptions, add_viewer_arguments
-from tether_recorder.readback import recordings, static_entities, ticks_by_entity, verify
+from tether_recorder.replay import recorded_states
 from tether_recorder.scene import Scene, log_scene
+from tether_schemas.history import HistoryMsg
 from tether_schemas.loading import parse_scenario
 from tether_schemas.scenario import Scenario
 from tether_schemas.wire import EventMsg
+from tether_world.history import History, Request
 from tether_world.rundir import RunDirectory
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -65,7 +70,7 @@ def record(run_dir: Path, rrd: Path, run_id: str = "unit-1", batch: int = 1) -> 
     rec.send_blueprint(blueprint)
     log_scene(rec, scene)
     logger = FrameLogger(rec, scene)
-    states = list(states_of(run_dir))
+    states = list(recorded_states(run_dir))
     for k in range(0, len(states), batch):
         logger.log_states(states[k : k + batch])
     logger.log_event(EventMsg(kind="edge_break", tick=3, t=0.3, agents=["u0", "u1"],
@@ -227,6 +232,43 @@ def test_the_world_going_away_ends_the_recording(recorder: service.Recorder,
     recorder.on_token(Sample(b"", "tether/r1/alive/world/world", zenoh.SampleKind.DELETE))
     recorder.work()
     assert recorder.done.is_set() and "without a run_stop" in recorder.reason
+
+
+class LateWorld:
+    """A HistoryClient stand-in on a session that has not learned of the world's queryable
+    yet (a query then finds nobody and returns at once): the first ``unanswered`` state
+    queries get no answer, then the world answers from ``run_dir``."""
+
+    def __init__(self, run_dir: Path, unanswered: int) -> None:
+        self.run_id = "late-1"
+        self.world = History(run_dir, "k")
+        self.unanswered = unanswered
+
+    def states(self, first: int, last: int | None = None) -> list[HistoryMsg] | None:
+        if self.unanswered:
+            self.unanswered -= 1
+            return None
+        return self._replies(Request(first, last))
+
+    def events(self, offset: int) -> list[HistoryMsg]:
+        return self._replies(Request(events=offset))
+
+    def _replies(self, request: Request) -> list[HistoryMsg]:
+        return [decode(pack(m), HistoryMsg) for m in self.world.answer(request)]
+
+
+def test_a_world_that_answers_only_a_moment_after_the_first_query_is_caught_up(
+        uf_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A recorder started by hand during a run once took the unanswered first query for
+    "no world": no events from the history, and no "caught up" line."""
+    sink = Counting()
+    ids = [str(a) for a in np.load(uf_run / "trajectory.npz")["agent_ids"]]
+    catchup = CatchUp(LateWorld(uf_run, 3), sink, ids, threading.Event())  # type: ignore[arg-type]
+    assert catchup.run()
+    assert sink.states == list(range(51)) and catchup.from_history == 51
+    assert sink.events[0] == "run_start" and sink.events[-1] == "run_stop"
+    assert (f"caught up from the world's history: 51 states, {len(sink.events)} events"
+            in capsys.readouterr().out)
 
 
 # -- options ---------------------------------------------------------------------------

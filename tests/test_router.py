@@ -10,19 +10,16 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
-import yaml
 
 from proctools import kill_all, leftovers, wait_until
+from runkit import assert_same_trajectory, run_document
+from scenkit import paper
 from tether_bus.config import ZenohOptions, open_session
-from tether_orchestrator.inprocess import run_inprocess
 from tether_orchestrator.starters import free_port
 from tether_router.service import stamp
-from tether_schemas.loading import parse_scenario
 
 pytestmark = pytest.mark.e2e
-ROOT = Path(__file__).resolve().parent.parent
 
 
 class Router:
@@ -102,18 +99,9 @@ def test_a_busy_port_is_a_one_line_error(router: Router) -> None:
 
 @pytest.mark.parametrize("mode", ["client", "peer"])
 def test_tether_run_through_the_router(router: Router, tmp_path: Path, mode: str) -> None:
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = 2.0
-    doc["agents"] = doc["agents"][:4]
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
-    done = subprocess.run(
-        [sys.executable, "-m", "tether_cli.main", "run", str(tmp_path / "s.yaml"), "--out",
-         str(tmp_path / "run"), "-q", "--no-recorder", "-m", mode, "-e", router.endpoint],
-        capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert done.returncode == 0, done.stderr
-    reference = run_inprocess(parse_scenario(doc))[0].trajectory()
-    got = np.load(tmp_path / "run" / "trajectory.npz")
-    for key in ("t", "pose", "control"):
-        assert got[key].tobytes() == reference[key].tobytes(), key
+    doc = paper("unicycle_rendezvous", 2.0, agents=4)
+    out = run_document(doc, tmp_path, "--no-recorder", "-m", mode, "-e", router.endpoint,
+                       timeout=120)
+    assert_same_trajectory(out, doc)
     # world, 4 agents and the orchestrator, each its own node of the router
     assert router.text().count(f"join {mode} ") >= 6

@@ -16,7 +16,8 @@ import pytest
 import yaml
 
 from proctools import kill_all, leftovers, wait_until
-from runkit import ROOT, assert_same_trajectory, tether
+from runkit import ROOT, assert_made_as_asked, assert_same_trajectory, run_document, tether
+from scenkit import paper
 from tether_bus import keys, security
 from tether_bus.codec import decode, pack
 from tether_bus.config import ZenohOptions, open_session
@@ -30,10 +31,7 @@ ACL_TRACE = "zenoh::net::routing::interceptor::access_control=trace"
 
 
 def small(duration: float, n: int = 4) -> dict[str, Any]:
-    doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
-    doc["time"]["duration"] = duration
-    doc["agents"] = doc["agents"][:n]
-    return doc
+    return paper("unicycle_rendezvous", duration, agents=n)
 
 
 def exprs(rules: list[dict[str, Any]], flow: str, message: str) -> set[str]:
@@ -193,14 +191,15 @@ def cannot_connect(config: dict[str, Any], path: Path) -> bool:
 
 @pytest.mark.e2e
 def test_a_rogue_agent_is_refused_by_the_router(tmp_path: Path, no_leftovers: None) -> None:
-    doc = small(duration=6.0)
-    doc["time"]["realtime"] = 1.0  # paced, so the rogue acts while the run goes on
+    doc = paper("unicycle_rendezvous", 6.0, agents=4,
+                realtime=1.0)  # paced, so the rogue acts while the run goes on
     path, out = tmp_path / "s.yaml", tmp_path / "run"
     path.write_text(yaml.safe_dump(doc))
     own, other = doc["agents"][0]["id"], doc["agents"][1]["id"]
+    flags = ["--secure", "--no-recorder"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "tether_cli.main", "run", str(path), "--out", str(out), "-q",
-         "--secure", "--no-recorder"],
+         *flags],
         cwd=ROOT, env=os.environ | {"RUST_LOG": ACL_TRACE}, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     try:
@@ -229,6 +228,7 @@ def test_a_rogue_agent_is_refused_by_the_router(tmp_path: Path, no_leftovers: No
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, stderr
+    assert_made_as_asked(out, doc, *flags)
     assert not (out / "secrets").exists()  # the run's credentials are gone with its router
 
     events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
@@ -253,11 +253,7 @@ def test_a_secure_run_with_hosts_and_a_recorder(tmp_path: Path, no_leftovers: No
                                                 wire: str) -> None:
     """Hosts of two agents: per-agent keys, or (per-host wire) the host's own keys."""
     doc = small(duration=2.0)
-    path, out = tmp_path / "s.yaml", tmp_path / "run"
-    path.write_text(yaml.safe_dump(doc))
-    result = tether("run", str(path), "--out", str(out), "-q", "--secure",
-                    "--agents-per-process", "2", "--wire", wire)
-    assert result.returncode == 0, result.stderr
+    out = run_document(doc, tmp_path, "--secure", "--agents-per-process", "2", "--wire", wire)
     assert_same_trajectory(out, doc)
     logs = sorted(p.name for p in (out / "logs").iterdir())
     assert "router.log" in logs and "recorder.log" in logs

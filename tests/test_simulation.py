@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tether_core.controllers import make_controller
+from tether_agent.registry import make_controller
 from tether_core.errors import SimulationError
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario

@@ -5,8 +5,8 @@ comes back, and no process's resident memory grows beyond what it must keep.
 The world keeps no per-tick history in memory (its tick log on disk is the
 history; trajectory.npz is written from it at the end), so its RSS must stay
 flat like the agents'. The recorder's RSS grows slowly with the ticks it logs
-(inside the Rerun SDK: its Python heap stays flat): that check is an expected
-failure until that is understood.
+(inside the Rerun SDK: its Python heap stays flat; docs/results.md, Faults): it
+is held to a measured bound, RECORDER_SLACK_MB, until that is understood.
 The RSS samples are kept in the test's tmp dir (rss.json) and summarised on
 stdout (`pytest -s`). About 2 min here (1.5 min of it the run).
 """
@@ -30,15 +30,20 @@ import pytest
 import yaml
 
 from proctools import kill_all, leftovers
+from scenkit import ROOT, paper
 from tether_world.ticklog import LOG_NAME, MAGIC, record_size
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
-ROOT = Path(__file__).resolve().parent.parent
 TICKS = 18000
 DT = 0.1
 SAMPLE_S = 2.0
 TIMEOUT_S = 420.0
 SLACK_MB = 15.0  # RSS growth allowed beyond what a process must keep
+# The recorder's growth between the two windows, measured: +7 to +28 MB over 5 runs
+# (docs/results.md), +23.6 MB (2.3 KB/tick) in the run that set this bound. 40 MB is
+# the worst of them with ~40 % margin: about 4 KB/tick over the ~10,000 ticks between
+# the windows, so it catches a backlog or a fast leak, not a leak of ~1 KB/tick.
+RECORDER_SLACK_MB = 40.0
 KILLS, STALLS = 6, 4
 
 Doc = dict[str, Any]
@@ -79,9 +84,9 @@ def faults(agents: list[str], rng: random.Random) -> list[Doc]:
 
 
 def soak_scenario(seed: int = 7) -> Doc:
-    doc: Doc = yaml.safe_load((ROOT / "scenarios" / "uf_formation.yaml").read_text())
+    doc = paper("uf_formation", TICKS * DT, realtime=0)
+    assert doc["time"]["dt"] == DT
     doc["name"] = "soak"
-    doc["time"] = {"dt": DT, "duration": TICKS * DT, "realtime": 0}
     doc["lockstep"] = {"deadline": 0.3, "on_miss": "hold"}  # a stall costs ~duration / 0.3 ticks
     doc["faults"] = faults([a["id"] for a in doc["agents"]], random.Random(seed))
     doc["noise"] = {"range_std": 0.01, "bearing_std": 0.005}
@@ -270,10 +275,16 @@ def test_world_and_agent_memory_stays_flat(soak: Soak) -> None:
     assert not grown, f"RSS grew by more than {SLACK_MB:g} MB: {grown}"
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "the recorder's RSS grows with the ticks it logs: +7 to +28 MB between the two windows, "
-    "0.7-2.5 KB/tick, more under load (docs/results.md, Faults); an open recorder issue"))
-def test_recorder_memory_stays_flat(soak: Soak) -> None:
+def test_the_recorder_ran_as_one_process_throughout(soak: Soak) -> None:
+    seen = {key for s in soak.samples for key in s["rss"] if key.startswith("recorder:")}
+    assert len(seen) == 1, f"recorder processes seen: {sorted(seen)}"  # never restarted
+    assert [r.key for r in growth(soak) if r.key.startswith("recorder:")] == sorted(seen)
+
+
+def test_recorder_memory_stays_within_its_measured_bound(soak: Soak) -> None:
+    """Not flat (an open recorder issue, docs/results.md), but bounded by what was
+    measured (RECORDER_SLACK_MB)."""
     rows = [r for r in growth(soak) if r.key.startswith("recorder:")]
-    assert len(rows) == 1
-    assert rows[0].delta <= SLACK_MB, f"the recorder's RSS grew by {rows[0].delta:+.1f} MB"
+    assert len(rows) == 1, [r.key for r in rows]
+    assert rows[0].delta <= RECORDER_SLACK_MB, \
+        f"the recorder's RSS grew by {rows[0].delta:+.1f} MB (bound {RECORDER_SLACK_MB:g} MB)"

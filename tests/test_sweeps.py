@@ -2,25 +2,21 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
-import yaml
 
+from scenkit import paper
 from tether_orchestrator.sweep import seeded_variant, sweep
 from tether_schemas.loading import parse_scenario
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
-
 
 def rows(name: str, seeds: int, **task: object) -> list[dict]:  # type: ignore[type-arg]
-    doc = yaml.safe_load((SCENARIOS / name).read_text())
+    doc = paper(name)
     doc["task"].update(task)
     return list(sweep(doc, range(seeds)))
 
 
 def test_seeded_variant_is_reproducible_and_differs_across_seeds() -> None:
-    doc = yaml.safe_load((SCENARIOS / "unicycle_rendezvous.yaml").read_text())
+    doc = paper("unicycle_rendezvous")
     a = parse_scenario(seeded_variant(doc, 3)).starts_array()
     b = parse_scenario(seeded_variant(doc, 3)).starts_array()
     c = parse_scenario(seeded_variant(doc, 4)).starts_array()
@@ -29,20 +25,20 @@ def test_seeded_variant_is_reproducible_and_differs_across_seeds() -> None:
 
 @pytest.mark.slow
 def test_formation_from_20_random_starts() -> None:
-    result = rows("uf_formation.yaml", 20)
+    result = rows("uf_formation", 20)
     assert all(r["connected_throughout"] for r in result)
     assert sum(r["success"] for r in result) >= 19
 
 
 @pytest.mark.slow
 def test_rendezvous_from_20_random_starts() -> None:
-    result = rows("unicycle_rendezvous.yaml", 20)
+    result = rows("unicycle_rendezvous", 20)
     assert all(r["connected_throughout"] for r in result)
     assert sum(r["success"] for r in result) >= 19
 
 
 @pytest.mark.slow
 def test_reverse_mode_heading_from_20_random_starts() -> None:
-    result = rows("unicycle_rendezvous.yaml", 20, heading_mode="reverse")
+    result = rows("unicycle_rendezvous", 20, heading_mode="reverse")
     assert sum(r["success"] for r in result) >= 19
     assert sum(r["final_heading_error"] < 0.05 for r in result) >= 18

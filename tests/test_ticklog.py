@@ -30,7 +30,7 @@ def scenario(duration: float = 3.0):  # type: ignore[no-untyped-def]
 
 def crashed_run(tmp_path: Path, ticks: int) -> Simulation:
     """A run that stops after ``ticks`` steps without closing its run directory."""
-    from tether_core.controllers import make_controller
+    from tether_agent.registry import make_controller
 
     s = scenario()
     run = RunDirectory.create(tmp_path)

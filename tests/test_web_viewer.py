@@ -3,12 +3,11 @@ loads in headless Chromium and paints the run. The screenshot is kept as a test
 artefact: test-artifacts/web-viewer.png.
 
 Needs Debian's chromium: skipped with a reason where it is missing, except in CI
-(CI=true), where .ci/run installs it and a missing browser is a failure.
+(proctools.in_ci), where .ci/run installs it and a missing browser is a failure.
 """
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -19,15 +18,15 @@ import numpy as np
 import pytest
 import yaml
 
-from proctools import wait_until
+from proctools import in_ci, wait_until
 from tether_orchestrator.starters import free_port
-from tether_recorder.webshot import PAINTED_STD, find_chromium, screenshot
+from webshot import PAINTED_STD, find_chromium, screenshot
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.usefixtures("no_orphans")]
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"
 
-if find_chromium() is None and os.environ.get("CI") != "true":
+if find_chromium() is None and not in_ci():
     pytest.skip("chromium is not installed (apt-get install chromium); CI installs it",
                 allow_module_level=True)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 from runkit import assert_same_trajectory, run_document, tether
 from tether_bus.codec import WireError, decode, pack
 from tether_bus.hostwire import batch_from, commands_from, host_command_message, host_sensor_message
+from tether_core.reading import BatchReading
 from tether_schemas.loading import parse_scenario
 from tether_schemas.wire import HostCommandMsg, HostSensorMsg
 from tether_world.inbox import CommandInbox
@@ -24,14 +26,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 from scenarios import formation, rendezvous
 from test_faults import FAULTS, faulty
 
+BATCH_ARRAYS = ("agents", "starts", "neighbor", "neighbor_rel", "neighbor_heading",
+                "obstacle_starts", "obstacle_rel", "boundary", "heading", "informed", "position")
+
 
 def test_host_messages_round_trip_exactly() -> None:
     sim = Simulation(parse_scenario(rendezvous(30)))
     batch = sim.read_batch().rows(7, 19)
     back = batch_from(decode(pack(host_sensor_message(batch)), HostSensorMsg), 30)
-    for name in ("agents", "starts", "neighbor", "neighbor_rel", "neighbor_heading",
-                 "obstacle_starts", "obstacle_rel", "boundary", "heading", "informed",
-                 "position"):
+    for name in BATCH_ARRAYS:
         assert np.array_equal(getattr(back, name), getattr(batch, name)), name
         assert getattr(back, name).tobytes() == getattr(batch, name).tobytes(), name
     control = np.random.default_rng(0).normal(size=(12, 2))
@@ -45,13 +48,51 @@ def test_host_messages_round_trip_exactly() -> None:
                                                 "boundary", "informed", "position"]))
 def test_a_damaged_host_message_is_a_wire_error(junk: bytes, field: str) -> None:
     sim = Simulation(parse_scenario(formation(12)))
-    message = host_sensor_message(sim.read_batch().rows(0, 6))
+    original = sim.read_batch().rows(0, 6)
+    message = host_sensor_message(original)
     message[field] = junk
     try:
         batch = batch_from(decode(pack(message), HostSensorMsg), 12)
     except WireError:
         return
-    assert batch.n == len(batch.agents)  # only a consistent batch gets through
+    assert_consistent(batch, 12)  # only a consistent batch gets through...
+    for name in BATCH_ARRAYS:  # ...and only the damaged field differs
+        if name != field:
+            assert getattr(batch, name).tobytes() == getattr(original, name).tobytes(), name
+
+
+def assert_consistent(batch: BatchReading, n_agents: int) -> None:
+    """A batch any host could act on: ascending agent indices of the scenario, row
+    offsets that partition the neighbour and obstacle rows, every array of its shape,
+    neighbours of the scenario, every float finite."""
+    n = len(batch.agents)
+    assert np.all(np.diff(batch.agents) > 0) and np.all((batch.agents >= 0)
+                                                        & (batch.agents < n_agents))
+    for starts, rows in ((batch.starts, len(batch.neighbor)),
+                         (batch.obstacle_starts, len(batch.obstacle_rel))):
+        assert starts.shape == (n + 1,) and starts[0] == 0 and starts[-1] == rows
+        assert np.all(np.diff(starts) >= 0)
+    assert np.all((batch.neighbor >= 0) & (batch.neighbor < n_agents))
+    e, m = len(batch.neighbor), len(batch.obstacle_rel)
+    shapes = {"neighbor_rel": (e, 2), "neighbor_heading": (e,), "obstacle_rel": (m, 2),
+              "boundary": (n, 2), "heading": (n,), "informed": (n,), "position": (n, 2)}
+    for name, shape in shapes.items():
+        value = getattr(batch, name)
+        assert value.shape == shape, (name, value.shape)
+        assert name == "informed" or np.all(np.isfinite(value)), name
+
+
+def test_a_consistent_batch_is_told_from_an_inconsistent_one() -> None:
+    """assert_consistent can fail: it refuses each kind of inconsistency."""
+    good = Simulation(parse_scenario(formation(12))).read_batch().rows(0, 6)
+    assert_consistent(good, 12)
+    bad = [{"agents": good.agents[::-1]}, {"agents": good.agents + 12},
+           {"starts": good.starts[:-1]}, {"obstacle_starts": good.obstacle_starts + 1},
+           {"neighbor": good.neighbor + 12}, {"boundary": good.boundary[:-1]},
+           {"heading": np.full(6, np.nan)}, {"informed": good.informed[:-1]}]
+    for change in bad:
+        with pytest.raises(AssertionError):
+            assert_consistent(dataclasses.replace(good, **change), 12)
 
 
 def test_the_world_takes_a_host_command_only_for_its_own_agents() -> None:
@@ -102,7 +143,7 @@ def test_per_host_survives_a_killed_host(tmp_path: Path) -> None:
     doc["faults"] = [{"kind": "kill_agent", "agent": "a7", "at": 1.0}]
     doc["time"]["realtime"] = 2.0  # 3 s of wall time: the restart (0.5 s back-off) fits
     out = run_document(doc, tmp_path, "--agents-per-process", "5", "--wire", "per-host",
-                       "--no-recorder", timeout=180)
+                       "--no-recorder", timeout=180, restarts=1)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ticks"] == 60 and metrics["status"] == "completed"
     kinds = [json.loads(x)["kind"] for x in (out / "events.jsonl").read_text().splitlines()]

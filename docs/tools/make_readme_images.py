@@ -6,7 +6,7 @@
    recording.rrd is written from the run's data with the recorder's own code),
 2. draws its figures (`tether plot`) and copies two of them,
 3. serves the recording with `tether view DIR --web` and screenshots Rerun's web
-   viewer in headless Chromium (tether_recorder.webshot; needs `chromium`).
+   viewer in headless Chromium (tests/webshot.py, shared with the tests; needs `chromium`).
 """
 
 from __future__ import annotations
@@ -47,7 +47,8 @@ def wait_http(url: str, timeout: float) -> None:
 
 
 def screenshot(run: Path, out: Path) -> None:
-    from tether_recorder.webshot import screenshot as shoot
+    sys.path.insert(0, str(ROOT / "tests"))  # webshot lives with the web viewer's test
+    from webshot import screenshot as shoot
 
     web, grpc = free_port(), free_port()
     server = subprocess.Popen(

@@ -21,23 +21,15 @@ from pydantic_core import ErrorDetails
 from tether_core.errors import PlacementError, Problem, ScenarioError, ScenarioInvalid
 
 from .checks import check_scenario, format_path
-from .faults import FAULT_KINDS, FAULT_MODELS, NoiseConfig
+from .faults import FAULT_KINDS
 
 try:  # libyaml: ~10x faster, and it refuses nesting deeper than 1000 levels by itself
     from yaml import CSafeLoader as _YamlLoader
 except ImportError:  # pragma: no cover - PyYAML built without libyaml
     from yaml import SafeLoader as _YamlLoader  # type: ignore[assignment]
 from .placement import resolve_starts
-from .scenario import (
-    AgentSpec,
-    FormationTask,
-    LockstepConfig,
-    RandomPlacement,
-    RendezvousTask,
-    Scenario,
-    TimeConfig,
-    WorldConfig,
-)
+from .scenario import Scenario
+from .sections import sections, tags
 
 MAX_FILE_BYTES = 5 * 1024 * 1024
 # Nodes after alias expansion. 10**5 would be too few: 10 000 agents (MAX_AGENTS) with
@@ -45,20 +37,9 @@ MAX_FILE_BYTES = 5 * 1024 * 1024
 MAX_NODES = 1_000_000
 MAX_DEPTH = 64  # a scenario nests 5 levels deep; anything far deeper is not a scenario
 
-_SECTIONS: dict[tuple[object, ...], type[BaseModel]] = {
-    (): Scenario,
-    ("time",): TimeConfig,
-    ("world",): WorldConfig,
-    ("task", "formation"): FormationTask,
-    ("task", "rendezvous"): RendezvousTask,
-    ("agents", int): AgentSpec,
-    ("placement", "random"): RandomPlacement,
-    ("lockstep",): LockstepConfig,
-    ("noise",): NoiseConfig,
-    **{("faults", int, kind): model for kind, model in FAULT_MODELS.items()},
-}
+_SECTIONS = sections(Scenario)
 # Where pydantic puts a discriminated union's tag into the loc (dropped from paths).
-_TAGGED = {"task": ("formation", "rendezvous"), "placement": ("random",), "faults": FAULT_KINDS}
+_TAGGED = tags(Scenario)
 _TOP_KEYS = ", ".join(Scenario.model_fields)
 
 

@@ -7,6 +7,7 @@ build the plain dicts directly (tether_bus.codec), which these models describe.
 
 from __future__ import annotations
 
+from collections.abc import Sized
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -17,7 +18,13 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 MAX_EVENT_DEPTH = 16  # an event's own fields: the run_stop event's metrics nest 3 deep
-Tick = Annotated[int, Field(ge=0, le=10**9, description="Lock-step tick number k.")]
+MAX_TICK = 10**9  # far past any run; bounds what a peer can make the world or an agent hold
+Tick = Annotated[int, Field(ge=0, le=MAX_TICK, description="Lock-step tick number k.")]
+
+
+def same_lengths(ids: Sized, rel: Sized, heading: Sized) -> bool:
+    """A reading's neighbour fields agree: one id, one p_j - p_i, one heading each."""
+    return len(ids) == len(rel) == len(heading)
 
 
 class SensorMsg(BaseModel):
@@ -37,7 +44,7 @@ class SensorMsg(BaseModel):
 
     @model_validator(mode="after")
     def _same_lengths(self) -> SensorMsg:
-        if not (len(self.neighbor_ids) == len(self.neighbor_rel) == len(self.neighbor_heading)):
+        if not same_lengths(self.neighbor_ids, self.neighbor_rel, self.neighbor_heading):
             raise ValueError("neighbor_ids, neighbor_rel and neighbor_heading differ in length")
         return self
 
@@ -58,7 +65,7 @@ Blob = Annotated[bytes, Field(max_length=64 * 1024 * 1024)]
 class HostSensorMsg(BaseModel):
     """world -> agent host (``--wire per-host``): the readings of the host's agents.
 
-    The arrays of tether_core.batch.BatchReading as little-endian bytes (int64 for
+    The arrays of tether_core.reading.BatchReading as little-endian bytes (int64 for
     indices, float64 for values, uint8 for flags); row r belongs to agent
     ``agents[r]`` alone. tether_bus.codec checks the shapes.
     """

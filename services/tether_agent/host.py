@@ -15,12 +15,13 @@ import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from tether_agent.registry import make_batch_controller, make_controllers
 from tether_bus import keys
-from tether_bus.codec import WireError, command_message, decode, pack
+from tether_bus.agentwire import command_message, reading_of
+from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
-from tether_bus.fastpath import reading_of
 from tether_bus.hostwire import batch_from, host_command_message
-from tether_core.controllers import Controller, make_batch_controller, make_controllers
+from tether_core.controllers import Controller
 from tether_schemas.wire import EventMsg, HostSensorMsg
 
 if TYPE_CHECKING:

@@ -1,9 +1,10 @@
-"""msgpack encoding of the wire messages, and validation at the receiving edge.
+"""msgpack framing of the wire messages, and validation at the receiving edge.
 
-Senders build plain dicts (float64 throughout: msgpack packs Python floats as
-doubles, and ``ndarray.tolist`` yields Python floats, so nothing is rounded).
 Receivers call :func:`decode`, which turns any malformed payload into a
-:class:`WireError` rather than an exception from msgpack or pydantic.
+:class:`WireError` rather than an exception from msgpack or pydantic. The
+messages of each wire mode are encoded and decoded in one module each:
+tether_bus.agentwire (one message per agent) and tether_bus.hostwire (one per
+agent host).
 """
 
 from __future__ import annotations
@@ -13,10 +14,8 @@ from typing import Any, TypeVar
 import msgpack
 from pydantic import BaseModel, ValidationError
 
-from tether_core.controllers import Command
 from tether_core.errors import TetherError
-from tether_core.sensing import SensorReading
-from tether_schemas.wire import CommandMsg, SensorMsg
+from tether_schemas.wire import MAX_TICK
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -30,6 +29,17 @@ class WireError(TetherError):
 
 def pack(message: dict[str, Any]) -> bytes:
     return msgpack.packb(message, use_bin_type=True)
+
+
+def unpack(payload: bytes) -> Any:
+    """The payload's msgpack value, or None if it is too big or not msgpack (for the fast
+    readers, whose slow way through :func:`decode` then names the fault)."""
+    if len(payload) > MAX_PAYLOAD:
+        return None
+    try:
+        return msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception:  # msgpack raises many types on garbage
+        return None
 
 
 def decode(payload: bytes, model: type[M]) -> M:
@@ -48,40 +58,9 @@ def decode(payload: bytes, model: type[M]) -> M:
         raise WireError(f"not a {model.__name__}: {where}: {first['msg']}") from None
 
 
-def sensor_message(r: SensorReading) -> dict[str, Any]:
-    """The wire form of a reading (exact: every float stays a float64)."""
-    return {
-        "kind": "sensor",
-        "tick": r.tick,
-        "t": r.t,
-        "neighbor_ids": list(r.neighbor_ids),
-        "neighbor_rel": r.neighbor_rel,
-        "neighbor_heading": r.neighbor_heading,
-        "obstacle_rel": r.obstacle_rel,
-        "boundary": r.boundary,
-        "heading": r.heading,
-        "position": r.position,
-    }
-
-
-def reading_from(msg: SensorMsg) -> SensorReading:
-    """Back from the wire to the reading the controllers take (the same floats)."""
-    return SensorReading(
-        tick=msg.tick,
-        t=msg.t,
-        neighbor_ids=tuple(msg.neighbor_ids),
-        neighbor_rel=msg.neighbor_rel,
-        neighbor_heading=msg.neighbor_heading,
-        obstacle_rel=msg.obstacle_rel,
-        boundary=msg.boundary,
-        heading=msg.heading,
-        position=msg.position,
-    )
-
-
-def command_message(c: Command) -> dict[str, Any]:
-    return {"kind": "command", "tick": c.tick, "control": list(c.control), "phi": c.phi}
-
-
-def command_from(msg: CommandMsg) -> Command:
-    return Command(msg.tick, msg.control, msg.phi)
+def tick_of_state(payload: bytes) -> int | None:
+    """Just the tick of a StateMsg payload (None if it is not one): for those that only
+    follow the clock, and would otherwise validate every pose of every tick."""
+    d = unpack(payload)
+    tick = d.get("tick") if type(d) is dict and d.get("kind") == "state" else None
+    return tick if type(tick) is int and 0 <= tick <= MAX_TICK else None

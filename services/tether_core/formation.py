@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from tether_core.barriers import Factor, add_collisions, add_connectivity, product_with_gradient
 from tether_core.navigation import phi_and_gradient
-from tether_core.sensing import SensorReading
+from tether_core.reading import SensorReading
 
 
 @dataclass(frozen=True)

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tether_core.batch import BatchReading
 from tether_core.formation import FormationParams
 from tether_core.geometry import norms
+from tether_core.reading import BatchReading
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from tether_core.barriers import Factor, add_connectivity, product_with_gradient
 from tether_core.formation import boundary_factor
 from tether_core.geometry import wrap_angle
 from tether_core.navigation import phi_and_gradient
-from tether_core.sensing import SensorReading
+from tether_core.reading import SensorReading
 
 
 @dataclass(frozen=True)

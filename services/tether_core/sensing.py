@@ -15,17 +15,14 @@ compute (``math.sqrt(x * x + y * y)``, the same IEEE operations).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from tether_core.geometry import FloatArray, norms, wrap_angles
-
-if TYPE_CHECKING:
-    from tether_core.batch import BatchReading
+from tether_core.reading import BatchReading, SensorReading
 
 # Up to this many agents (or agent-obstacle pairs / 64) all pairs are cheaper than a tree.
 DENSE_MAX = 256
@@ -34,21 +31,6 @@ DENSE_MAX = 256
 _TREE_SLACK = 1e-9
 
 Pairs = tuple[np.ndarray, np.ndarray]
-
-
-@dataclass(frozen=True)
-class SensorReading:
-    """One agent's reading at one tick: plain floats, neighbours in agent order."""
-
-    tick: int
-    t: float
-    neighbor_ids: tuple[str, ...]
-    neighbor_rel: Sequence[Sequence[float]]  # (n, 2): p_j - p_i
-    neighbor_heading: Sequence[float]  # (n,): wrap(theta_j - theta_i); 0 for single integrators
-    obstacle_rel: Sequence[Sequence[float]]  # (m, 2): p_k - p_i
-    boundary: Sequence[float]  # (2,): nearest boundary point - p_i
-    heading: float  # own compass heading theta_i
-    position: Sequence[float] | None = None  # (2,): own absolute position, informed only
 
 
 @cache
@@ -128,8 +110,6 @@ class SensorModel:
 
         ``obstacles`` may pass in :meth:`obstacle_pairs` of the same state.
         """
-        from tether_core.batch import BatchReading  # it builds on SensorReading, defined here
-
         positions = np.ascontiguousarray(pose[:, :2])
         n = len(positions)
         pi, pj = self.neighbor_pairs(positions) if pairs is None else pairs

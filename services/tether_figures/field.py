@@ -19,10 +19,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tether_core.controllers import formation_params, rendezvous_params
+from tether_agent.registry import formation_params, rendezvous_params
 from tether_core.formation import formation_phi
+from tether_core.reading import SensorReading
 from tether_core.rendezvous import consensus_phi, dipolar_phi
-from tether_core.sensing import SensorReading
 from tether_recorder.scene import MAP, Scene
 
 if TYPE_CHECKING:

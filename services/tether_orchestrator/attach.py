@@ -13,7 +13,8 @@ does once its children are up:
    goes away, stop the run with a reason (as ``tether run`` does when a child
    dies); the recorder's loss is only a warning, as in ``tether run``;
 4. return the metrics of the world's ``run_stop`` event (the run directory
-   itself is on the world's machine).
+   itself is on the world's machine), with how the run was made as far as it can
+   be seen from here (:func:`how_made`).
 
 Ctrl-C publishes ``stop`` with a reason, waits for ``run_stop`` and re-raises.
 """
@@ -27,12 +28,11 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import pack
 from tether_bus.config import ZenohOptions, open_session
 from tether_core.errors import SimulationError
 from tether_orchestrator.distributed import Progress, Watch, await_tokens
 from tether_orchestrator.starters import Children
-from tether_schemas.wire import EventMsg
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -48,6 +48,16 @@ NO_FIRST_STATE = (
     "the world did not start the clock: it has not seen every agent's liveliness token on "
     "its own links. In peer mode across machines every service must listen on an address "
     "the others reach (-l tcp/ADDRESS:0), or use -m client")
+
+
+def how_made(scenario: Scenario) -> dict[str, Any]:
+    """What tether_orchestrator.distributed.how_made says of a run it started, as far as
+    an attached orchestrator knows: per-agent wire (it waits for one token per agent;
+    ``--wire per-host`` is refused with ``--attach``), one agent process per agent
+    token (it cannot see how the agents were grouped into processes, so this is the
+    most there can be), and no process started by it."""
+    return {"wire": "per-agent", "agent_processes": len(scenario.agent_ids),
+            "processes_started": 0}
 
 
 def expected_services(scenario: Scenario, expect_recorder: bool) -> set[str]:
@@ -69,8 +79,7 @@ class Attached:
         self.say: Say = say or (lambda _: None)
         self.scenario = scenario
         self.run_id = run_id
-        self.watch = Watch(run_id)
-        self.stop_event: dict[str, Any] | None = None
+        self.watch = Watch(run_id)  # its ``stop``: the world's run_stop event, once it came
         self.expected: set[str] = set()  # whom the run needs: their loss stops it
         self.started_at = time.perf_counter()
         self.first_state = False  # has the world published state 0 yet?
@@ -83,7 +92,7 @@ class Attached:
             s.liveliness().declare_subscriber(keys.alive_all(self.run_id), self.watch.on_token,
                                               history=True),
             s.declare_subscriber(keys.state(self.run_id), self._on_state),
-            s.declare_subscriber(keys.events(self.run_id), self._on_event),
+            s.declare_subscriber(keys.events(self.run_id), self.watch.on_event),
         ]
         return self
 
@@ -95,15 +104,6 @@ class Attached:
     def _on_state(self, sample: Any) -> None:
         self.first_state = True
         self.watch.on_state(sample)
-
-    def _on_event(self, sample: Any) -> None:
-        try:
-            event = decode(sample.payload.to_bytes(), EventMsg)
-        except WireError:
-            return
-        if event.kind == "run_stop":
-            self.stop_event = event.model_dump()
-            self.watch.changed.set()
 
     def wait_for(self, expected: set[str], timeout: float,
                  children: Children | None = None) -> None:
@@ -134,21 +134,22 @@ class Attached:
             reason = self._follow(ticks, progress, time.monotonic() + first_state_timeout)
             if reason:
                 self.stop(reason)
-                if self.stop_event is None:
+                if self.watch.stop is None:
                     raise SimulationError(f"The run was stopped because {reason}; the world "
                                           f"did not confirm within {STOP_GRACE_S:g} s.")
-            if self.stop_event is None:
+            if self.watch.stop is None:
                 raise SimulationError(
                     f"The world service went away at tick {self.watch.tick} without reporting "
                     "the end of the run; see its log on its machine.")
         except KeyboardInterrupt:
             self.stop("interrupted (Ctrl-C)")
             raise
-        metrics = dict(self.stop_event.get("metrics") or {})
-        metrics.setdefault("status", self.stop_event.get("status", "failed"))
-        metrics.setdefault("stop_reason", self.stop_event.get("reason", ""))
+        stop = self.watch.stop
+        metrics = dict(stop.get("metrics") or {})
+        metrics.setdefault("status", stop.get("status", "failed"))
+        metrics.setdefault("stop_reason", stop.get("reason", ""))
         metrics["startup_s"] = startup
-        return metrics
+        return metrics | how_made(self.scenario)
 
     def stop(self, reason: str) -> None:
         """Ask the world to end the run with ``reason`` and wait for its run_stop."""
@@ -158,7 +159,7 @@ class Attached:
     def _follow(self, ticks: int, progress: Progress | None, first_state_by: float) -> str:
         """Until run_stop: progress, and a stop reason if a service's token went away."""
         watch = self.watch
-        while self.stop_event is None:
+        while self.watch.stop is None:
             if not self.first_state and time.monotonic() > first_state_by:
                 return NO_FIRST_STATE
             if progress is not None:
@@ -183,7 +184,7 @@ class Attached:
 
     def _wait_stop(self, timeout: float) -> None:
         end = time.monotonic() + timeout
-        while self.stop_event is None and time.monotonic() < end:
+        while self.watch.stop is None and time.monotonic() < end:
             self.watch.changed.clear()
             self.watch.changed.wait(0.1)
 

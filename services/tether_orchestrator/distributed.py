@@ -6,10 +6,11 @@
    or hosts of ``agents_per_process``).
 3. Wait for every liveliness token until the start-up deadline; name the ones
    that never came.
-4. Tell the world to start; follow its state for progress.
+4. Tell the world to start; follow its state for progress and its events for the
+   end of the run (see :meth:`Watch.over`).
 5. On the last tick, Ctrl-C or the death of the world or an agent: make the world
    finish the run directory (stop with a reason), give the recorder time to log
-   the end, then stop every process.
+   the end, then stop every process; add to metrics.json how the run was made.
 
 The recorder never holds the run back: its death is not a reason to stop, and
 the world does not wait for it (it is only a subscriber); the supervisor
@@ -28,13 +29,22 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
-from tether_bus.codec import pack
+from tether_bus.codec import WireError, decode, pack, tick_of_state
 from tether_bus.config import ZenohOptions, open_session
-from tether_bus.fastpath import tick_of_state
 from tether_core.errors import SimulationError
-from tether_orchestrator.secure import ORCHESTRATOR, ROUTER, SecureBus
-from tether_orchestrator.starters import Child, Children, free_port, tether_command
+from tether_orchestrator.secure import ORCHESTRATOR, SecureBus
+from tether_orchestrator.starters import (
+    RECORDER,
+    ROUTER,
+    WORLD,
+    Child,
+    Children,
+    ServiceSpec,
+    free_port,
+    tether_command,
+)
 from tether_orchestrator.supervisor import Supervisor
+from tether_schemas.wire import EventMsg
 from tether_world.rundir import RunDirectory
 from tether_world.service import host_groups
 from tether_world.simulation import RunOutcome
@@ -46,7 +56,6 @@ if TYPE_CHECKING:
 
 Progress = Callable[[int, int], None]
 Say = Callable[[str], None]
-RECORDER = "recorder"
 # After the world has finished: how long the recorder may take to log the rest.
 RECORDER_GRACE = 60.0
 
@@ -65,6 +74,7 @@ class Watch:
     gone: set[str] = field(default_factory=set)
     tick: int = 0
     changed: threading.Event = field(default_factory=threading.Event)
+    stop: dict[str, Any] | None = None  # the world's run_stop event, once it came
 
     def on_token(self, sample: Any) -> None:
         import zenoh
@@ -86,6 +96,29 @@ class Watch:
             return
         self.tick = tick
         self.changed.set()
+
+    def on_event(self, sample: Any) -> None:
+        """Of the events, only the world's run_stop matters here: the end of the run."""
+        try:
+            event = decode(sample.payload.to_bytes(), EventMsg)
+        except WireError:
+            return
+        if event.kind == "run_stop":
+            self.stop = event.model_dump()
+            self.changed.set()
+
+    def over(self, ticks: int) -> bool:
+        """Has the world ended the run (of ``ticks`` ticks)?
+
+        Yes once it has published the state of the last tick (it awaits no command after
+        it) or its run_stop (which also ends a run stopped early). Agent processes exit by
+        themselves on run_stop, so from then on an agent process that ends has not died:
+        the supervisor reports no death and restarts nothing. The last state leaves the
+        world before run_stop, so it is normally seen before any agent has exited; an
+        agent that is still quicker than us exits with 0, which the supervisor does not
+        take for a death either (tether_orchestrator.supervisor).
+        """
+        return self.stop is not None or self.tick >= ticks
 
 
 def agent_groups(agent_ids: tuple[str, ...], per_process: int) -> list[list[str]]:
@@ -122,7 +155,7 @@ def run_distributed(
     scenario_file = str(run.path / "scenario.json")
     bus = SecureBus.for_run(run.path, run_id) if secure else None
     if bus is not None:
-        world_opts, child_opts = bus.options("world"), bus.options(ORCHESTRATOR)
+        world_opts, child_opts = bus.options(WORLD), bus.options(ORCHESTRATOR)
     elif zenoh_options.connect or zenoh_options.config:
         world_opts = child_opts = zenoh_options
     else:
@@ -146,7 +179,7 @@ def run_distributed(
                 children.fork(spec.name, spec.target)
             else:
                 children.spawn(spec.name, spec.argv)
-        world = next(c for c in children.children if c.name == "world")
+        world = next(c for c in children.children if c.name == WORLD)
         if on_started is not None:
             on_started(children)
         if bus is not None:
@@ -159,23 +192,25 @@ def run_distributed(
         children.stop_all()
         if bus is not None:
             bus.remove()
-    outcome = _read_outcome(run.path, world, watch.tick)
+    outcome = _read_outcome(run.path, world, watch.tick, how_made(wire, specs, children))
     outcome.metrics["startup_s"] = startup
     outcome.metrics.setdefault("faults", {}).update(_process_fault_counts(run.path))
-    (run.path / "metrics.json").write_text(json.dumps(outcome.metrics, indent=2, sort_keys=True)
-                                           + "\n", encoding="utf-8")
+    _write_metrics(run.path, outcome.metrics)
     return outcome
 
 
-@dataclass(frozen=True)
-class ServiceSpec:
-    """One service process: its log name, its command line, and the same as a function."""
+def how_made(wire: str, specs: list[ServiceSpec], children: Children) -> dict[str, Any]:
+    """For metrics.json: how the run was made, so that a test can tell a distributed run
+    from an in-process one. ``agent_processes``: those started at the start (agents or
+    agent hosts); ``processes_started``: every process, router, recorder, world and
+    restarts included."""
+    return {"wire": wire, "agent_processes": sum(1 for s in specs if s.agents),
+            "processes_started": len(children.children)}
 
-    name: str
-    argv: list[str]
-    target: Callable[[], int]
-    agents: tuple[str, ...] = ()  # the agents it hosts (none for the world, the recorder)
-    host: str | None = None  # its host id in the per-host wire mode
+
+def _write_metrics(path: Path, metrics: dict[str, Any]) -> None:
+    (path / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n",
+                                       encoding="utf-8")
 
 
 def service_specs(
@@ -198,7 +233,7 @@ def service_specs(
             lambda: _recorder_target(scenario, run_id, out, rec_opts, recorder),
         ))
     specs.append(ServiceSpec(
-        "world",
+        WORLD,
         tether_command("world", "--run", run_id, "--scenario", str(scenario_file),
                        "--out", str(out), *world_opts.argv(),
                        *(["--agents-per-host", str(per_process)] if per_host_wire else [])),
@@ -266,10 +301,11 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
         session.liveliness().declare_subscriber(keys.alive_all(run_id), watch.on_token,
                                                 history=True),
         session.declare_subscriber(keys.state(run_id), watch.on_state),
+        session.declare_subscriber(keys.events(run_id), watch.on_event),
     ):
         try:
             expected = {"world/world"} | expected_tokens(scenario, specs)
-            if _child(children, RECORDER) is not None:
+            if children.current(RECORDER) is not None:
                 expected.add("recorder/recorder")
             await_tokens(watch, expected, children, startup_timeout, say)
             startup = time.perf_counter() - started
@@ -302,11 +338,11 @@ def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: 
         recorder = next((c for c in dead if c.name == RECORDER), None)
         if recorder is not None and "recorder/recorder" in expected:
             expected.discard("recorder/recorder")  # the run goes on without a recording
-            (say or _ignore)(_death_message(recorder, "before the run started")
+            (say or _ignore)(recorder.death_message("before the run started")
                              + " The run goes on without a recording.")
         dead = [c for c in dead if c.name != RECORDER]
         if dead:
-            raise SimulationError(_death_message(dead[0], "before the run started"))
+            raise SimulationError(dead[0].death_message("before the run started"))
         left = end - time.monotonic()
         if left <= 0:
             missing = sorted(expected - watch.alive)
@@ -322,11 +358,12 @@ def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: 
 def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
             progress: Progress | None) -> str:
     """Until the world exits: progress, process faults and restarts; a reason to stop if
-    an agent process cannot be kept alive."""
+    an agent process cannot be kept alive. Once the run is over (:meth:`Watch.over`) the
+    agents' exits are the end of the run, not deaths."""
     while world.exited() is None:
         if progress is not None:
             progress(watch.tick, ticks)
-        reason = supervisor.poll(watch.tick)
+        reason = supervisor.poll(watch.tick, over=watch.over(ticks))
         if reason:
             return reason
         _check_router(supervisor.children)
@@ -340,22 +377,17 @@ def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
 
 def _check_router(children: Children) -> None:
     """A ``--secure`` run's router carries every message: without it the run is void."""
-    router = _child(children, ROUTER)
+    router = children.current(ROUTER)
     if router is not None and router.exited() is not None:
-        raise SimulationError(_death_message(router, "during the run")
+        raise SimulationError(router.death_message("during the run")
                               + " Every message went through it; the run cannot go on.")
-
-
-def _child(children: Children, name: str) -> Child | None:
-    """The latest process of that name (a restarted one replaces the dead one)."""
-    return next((c for c in reversed(children.children) if c.name == name), None)
 
 
 def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Watch,
                     say: Say) -> None:
     """Let the recorder log the end of the run and close its file (it exits by itself on
     the world's run_stop); then say what it reported about its viewer, if anything."""
-    child = _child(children, RECORDER)
+    child = children.current(RECORDER)
     if child is None or viewer is None:
         return
     if "recorder/recorder" not in watch.alive | watch.gone:
@@ -365,7 +397,7 @@ def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Wat
         say(f"The recorder was still logging {RECORDER_GRACE + viewer.linger:g} s after the "
             f"run; it is stopped now and its file closed (see {child.log}).")
     elif code != 0:
-        say(_death_message(child, "during the run") + " The recording may be incomplete.")
+        say(child.death_message("during the run") + " The recording may be incomplete.")
     _say_restarts(children, child, say)
     for line in _recorder_notes(child):
         say(line)
@@ -374,10 +406,8 @@ def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Wat
 def _say_restarts(children: Children, last: Child, say: Say) -> None:
     dead = [c for c in children.children if c.name == RECORDER and c is not last]
     if dead:  # their logs were overwritten by the restarted one: no tail to show
-        code = dead[0].exited() or 0
-        how = f"was killed by signal {-code}" if code < 0 else f"exited ({code})"
-        say(f"The recorder process {how} during the run; restarted {len(dead)} time(s), "
-            "it wrote the recording again from the world's history.")
+        say(f"The recorder process {dead[0].how_it_ended()} during the run; restarted "
+            f"{len(dead)} time(s), it wrote the recording again from the world's history.")
 
 
 def _recorder_notes(child: Child) -> list[str]:
@@ -391,13 +421,6 @@ def _recorder_notes(child: Child) -> list[str]:
 
 def _ignore(_: str) -> None:
     return None
-
-
-def _death_message(child: Child, when: str) -> str:
-    code = child.exited()
-    how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited ({code})"
-    tail = child.tail(3)
-    return f"The {child.name} process {how} {when}." + (f" Its log ends:\n{tail}" if tail else "")
 
 
 def _process_fault_counts(path: Path) -> dict[str, int]:
@@ -415,21 +438,23 @@ def _process_fault_counts(path: Path) -> dict[str, int]:
     return counts
 
 
-def _read_outcome(path: Path, world: Child, tick: int) -> RunOutcome:
-    """The world's metrics.json; if the world died without one, say so in the run directory."""
+def _read_outcome(path: Path, world: Child, tick: int, made: dict[str, Any]) -> RunOutcome:
+    """The world's metrics.json and ``made`` (:func:`how_made`); if the world died without
+    one, say so in the run directory (with ``made`` too)."""
     try:
         metrics = json.loads((path / "metrics.json").read_text(encoding="utf-8"))
-        return RunOutcome(metrics["status"], metrics)
+        return RunOutcome(metrics["status"], metrics | made)
     except (OSError, json.JSONDecodeError, KeyError):
-        reason = _death_message(world, f"at tick {tick} without writing metrics.json")
+        reason = world.death_message(f"at tick {tick} without writing metrics.json")
     if (path / LOG_NAME).exists():  # every state up to the crash is in the tick log
         from tether_world.recover import finish_from_log
 
-        finish_from_log(path, reason)
+        finish_from_log(path, reason)  # metrics.json as JSON, numpy scalars converted
+        _write_metrics(path, json.loads((path / "metrics.json").read_text("utf-8")) | made)
         raise SimulationError(reason + f" The run directory was finished from {LOG_NAME}.")
     event = {"kind": "run_stop", "tick": tick, "status": "failed", "reason": reason}
     with (path / "events.jsonl").open("a", encoding="utf-8") as f:
         f.write(json.dumps(event, sort_keys=True) + "\n")
-    metrics = {"status": "failed", "reason": reason, "ticks": tick, "mode": "distributed"}
-    (path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    _write_metrics(path, {"status": "failed", "reason": reason, "ticks": tick,
+                          "mode": "distributed", **made})
     raise SimulationError(reason)

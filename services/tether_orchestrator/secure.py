@@ -18,18 +18,21 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from tether_bus.config import ZenohOptions
 from tether_bus.security import Member, SecretFiles, write_secrets
 from tether_core.errors import SimulationError
-from tether_orchestrator.starters import Child, free_port, tether_command
+from tether_orchestrator.starters import (
+    RECORDER,
+    ROUTER,
+    WORLD,
+    Child,
+    ServiceSpec,
+    free_port,
+    tether_command,
+)
 
-if TYPE_CHECKING:
-    from tether_orchestrator.distributed import ServiceSpec
-
-ROUTER = "router"
-ORCHESTRATOR = "orchestrator"
+ORCHESTRATOR = "orchestrator"  # the orchestrator's own user (it is no child process)
 SECRETS_DIR = "secrets"
 
 
@@ -55,13 +58,11 @@ class SecureBus:
 
         A process is an agent process if it hosts agents; the rest are named by role.
         """
-        from tether_orchestrator.distributed import ServiceSpec
-
         members = [Member(ORCHESTRATOR, "orchestrator")]
         for spec in specs:
             if spec.agents:  # the host id exists in the per-host wire mode only
                 members.append(Member(spec.name, "agent", spec.agents, spec.host))
-            elif spec.name in ("world", "recorder"):
+            elif spec.name in (WORLD, RECORDER):
                 members.append(Member(spec.name, spec.name))  # type: ignore[arg-type]
             else:
                 raise ValueError(f"no access rules for the {spec.name} process")
@@ -77,11 +78,8 @@ class SecureBus:
         host, port = self.endpoint.removeprefix("tcp/").rsplit(":", 1)
         end = time.monotonic() + timeout
         while True:
-            code = router.exited()
-            if code is not None:
-                tail = router.tail(3)
-                raise SimulationError(f"The router process exited ({code}) before the run "
-                                      "started." + (f" Its log ends:\n{tail}" if tail else ""))
+            if router.exited() is not None:
+                raise SimulationError(router.death_message("before the run started"))
             try:
                 socket.create_connection((host, int(port)), timeout=0.2).close()
                 return

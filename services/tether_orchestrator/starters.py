@@ -10,6 +10,11 @@ and calls a function in the child (~5 ms). Forking is safe only while this
 process has no other thread and no open zenoh session (zenoh is not
 fork-safe), so the orchestrator forks every child before it opens its own
 session, and falls back to spawning if a thread exists.
+
+This module is the one place for what the driver (tether_orchestrator.distributed),
+the supervisor and the secure bus all say about processes: their names, a
+:class:`ServiceSpec`, which child of a name is the current one, and how a child
+ended. It imports none of them.
 """
 
 from __future__ import annotations
@@ -30,6 +35,23 @@ from typing import Protocol
 
 from tether_bus.config import session_opened
 from tether_bus.process import PARENT_ENV
+
+# Process names: each names the log (DIR/logs/NAME.log) and, with --secure, the zenoh
+# user. Agent processes are ``agent-ID`` (one agent) or ``host-FIRST-LAST`` (a host).
+WORLD = "world"
+RECORDER = "recorder"
+ROUTER = "router"
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """One service process: its name, its command line, and the same as a function."""
+
+    name: str
+    argv: list[str]
+    target: Callable[[], int]
+    agents: tuple[str, ...] = ()  # the agents it hosts (none for the world, the recorder)
+    host: str | None = None  # its host id in the per-host wire mode
 
 
 def free_port() -> int:
@@ -120,6 +142,20 @@ class Child:
     def exited(self) -> int | None:
         return self.process.poll()
 
+    def how_it_ended(self) -> str:
+        """For a message: 'was killed by signal 9', 'exited (1)' ('exited (None)': it runs)."""
+        code = self.exited()
+        if code is not None and code < 0:
+            return f"was killed by signal {-code}"
+        return f"exited ({code})"
+
+    def death_message(self, when: str) -> str:
+        """One sentence for the user, e.g. "The world process exited (1) during the run.",
+        and the end of the child's log."""
+        tail = self.tail(3)
+        return (f"The {self.name} process {self.how_it_ended()} {when}."
+                + (f" Its log ends:\n{tail}" if tail else ""))
+
     def tail(self, lines: int = 5) -> str:
         """The last lines of the child's log, for an error message."""
         try:
@@ -169,6 +205,10 @@ class Children:
         child = Child(name, ForkedProcess(pid), log)
         self.children.append(child)
         return child
+
+    def current(self, name: str) -> Child | None:
+        """The latest process of that name (a restarted one replaces the dead one)."""
+        return next((c for c in reversed(self.children) if c.name == name), None)
 
     def dead(self) -> list[Child]:
         """Children that have exited, with whatever code."""

@@ -9,6 +9,12 @@ theta_d memory) and rejoins at the tick after its liveliness token is back
 (the world stops waiting for it as soon as its token goes). Every fault and
 restart is an event on the run's events key, which the world records.
 
+Once the run is over (the orchestrator saw the last tick's state or the world's
+run_stop) every agent process ends by itself: an exit is then no death, no
+``agent_died`` is published (only bus subscribers would see it: the world has
+closed events.jsonl), nothing is restarted, not even a restart still due from
+a death before the end, and no fault is injected any more.
+
 A recorder that dies (any exit but 0, done, or 2, bad input) is restarted with
 the same back-off and bound, never a reason to stop: the world does not wait
 for it, and the restarted recorder writes the whole recording again from the
@@ -26,15 +32,13 @@ from collections import Counter
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from tether_orchestrator.starters import Child, Children
+from tether_orchestrator.starters import RECORDER, Child, Children, ServiceSpec
 from tether_schemas.faults import KillAgent, StallAgent
 
 if TYPE_CHECKING:
-    from tether_orchestrator.distributed import ServiceSpec
     from tether_schemas.scenario import Scenario
 
 MAX_RESTARTS = 3
-RECORDER = "recorder"  # the recorder's process name (tether_orchestrator.distributed)
 EXIT_BAD_INPUT = 2  # a recorder that exits so would do it again
 BACKOFF_S = (0.5, 1.0, 2.0)
 Emit = Callable[[dict[str, Any]], None]
@@ -63,8 +67,20 @@ class Supervisor:
         self.recorder_due: float | None = None
         self.recorder_restarts = 0
 
-    def poll(self, tick: int) -> str | None:
+    def poll(self, tick: int, over: bool = False) -> str | None:
+        """``over``: the run is over (tether_orchestrator.distributed.Watch.over)."""
         now = time.monotonic()
+        if not over:
+            self._inject(tick, now)
+        self._resume_stalled(tick, now)
+        self._keep_recorder(tick, now)
+        if over:
+            self._let_agents_end()
+            return None
+        return self._restart_dead(tick, now)
+
+    def _inject(self, tick: int, now: float) -> None:
+        """The scenario's kill_agent and stall_agent faults that are due."""
         t = tick * self.dt
         while self.kills and self.kills[0].at <= t:
             kill = self.kills.pop(0)
@@ -75,18 +91,20 @@ class Supervisor:
                                                                     "duration": stall.duration})
             if child is not None:
                 self.resume.append((now + stall.duration, child, stall.agent))
+
+    def _resume_stalled(self, tick: int, now: float) -> None:
+        """SIGCONT the stalled agent processes whose stall is over (after the end of the run
+        too: a stopped process could not exit)."""
         for due, child, agent in [r for r in self.resume if r[0] <= now]:
             self.resume.remove((due, child, agent))
             if child.exited() is None:
                 os.kill(child.process.pid, signal.SIGCONT)
-            self.emit({"kind": "fault_end", "tick": tick, "t": t, "agent": agent,
+            self.emit({"kind": "fault_end", "tick": tick, "t": tick * self.dt, "agent": agent,
                        "fault": "stall_agent"})
-        self._keep_recorder(tick, now)
-        return self._restart_dead(tick, now)
 
     def _keep_recorder(self, tick: int, now: float) -> None:
         spec = self.recorder
-        child = None if spec is None else self._current(spec.name)
+        child = None if spec is None else self.children.current(spec.name)
         if spec is None or child is None:
             return
         code = child.exited()
@@ -110,7 +128,7 @@ class Supervisor:
         self._keep_recorder(tick, math.inf)
 
     def _signal(self, agent: str, sig: int, tick: int, what: dict[str, Any]) -> Child | None:
-        child = self._current(self.host_of[agent])
+        child = self.children.current(self.host_of[agent])
         if child is None or child.exited() is not None:
             return None
         os.kill(child.process.pid, sig)
@@ -118,15 +136,22 @@ class Supervisor:
                    "process": child.name, **what})
         return child
 
-    def _current(self, name: str) -> Child | None:
-        alive = [c for c in self.children.children if c.name == name]
-        return alive[-1] if alive else None
+    def _let_agents_end(self) -> None:
+        """The run is over: agent processes that end now have finished, and a restart
+        still due would start an agent for a run that has no tick left."""
+        self.pending.clear()
+        self.handled.update(id(c) for c in self.children.dead() if c.name in self.specs)
 
     def _restart_dead(self, tick: int, now: float) -> str | None:
         for child in self.children.dead():
             if child.name not in self.specs or id(child) in self.handled:
                 continue
             self.handled.add(id(child))
+            if child.exited() == 0:
+                # An agent process exits 0 only on the world's run_stop (run_host returns
+                # only then; SIGTERM is 143, a crash 1, a signal < 0). So the run is over,
+                # and the agent heard of it before we did.
+                continue
             if self.restarts[child.name] >= MAX_RESTARTS:
                 return (f"The {child.name} process died at tick {tick} after "
                         f"{MAX_RESTARTS} restarts (exit {child.exited()}); giving up.")

@@ -1,13 +1,13 @@
 """The recorder's side of the world's history (``world/history``, tether_world.history):
 ask for past states and events, and turn the replies back into the messages the live
 path logs (StateMsg, EventMsg), so that both paths log exactly the same thing; and the
-recorder's catch-up (:class:`CatchUp`, a part of tether_recorder.service.Recorder).
+recorder's catch-up (:class:`CatchUp`: a history client and a sink, used by
+tether_recorder.service.Recorder).
 """
 
 from __future__ import annotations
 
 import collections
-import json
 import math
 import threading
 import time
@@ -19,16 +19,21 @@ import numpy as np
 from tether_bus import keys
 from tether_bus.codec import WireError, decode
 from tether_recorder.frames import describe
+from tether_recorder.replay import recorded_run_id, replay
+from tether_recorder.sink import Sink
 from tether_schemas.history import HistoryMsg
 from tether_schemas.wire import EventMsg, StateMsg
 
 # A history query's answer is a few MB from a local file: this only bounds a world that
 # went away mid-answer.
 QUERY_TIMEOUT = 30.0
-# How long after the catch-up a live event equal to one the history gave is a duplicate
-# (they are published as they are recorded: a duplicate arrives within milliseconds).
-DEDUPE_GRACE = 2.0
-REPLAY_BATCH = 200  # states per logging call, from a finished run directory
+# A session learns of the world's queryable only some milliseconds after zenoh.open
+# returns; a query before that finds nobody and returns at once (a peer connected to a
+# router: about half of the queries made right after open). So an unanswered first query
+# is asked again, every WORLD_RETRY for WORLD_WAIT, before the recorder decides that there
+# is no world (not started yet, or gone).
+WORLD_WAIT = 2.0
+WORLD_RETRY = 0.05
 
 
 class HistoryClient:
@@ -36,6 +41,7 @@ class HistoryClient:
 
     def __init__(self, session: Any, run_id: str, timeout: float = QUERY_TIMEOUT) -> None:
         self.session = session
+        self.run_id = run_id
         self.key = keys.history(run_id)
         self.timeout = timeout
         self.errors: list[str] = []
@@ -120,71 +126,65 @@ def plain(event: EventMsg) -> EventMsg:
 
 
 class CatchUp:
-    """What the recorder's worker does before the live queue, and to fill a gap in it.
+    """Everything the world has recorded, from its history into a sink: before the live
+    queue (:meth:`run`), and to fill a gap in it (:meth:`fill`).
 
-    Each tick is logged once (:meth:`_emit` skips ticks at or below the last logged
-    one); events the history gave are counted in ``seen`` so that their live copies,
-    queued before the ``dedupe_end`` marker (DEDUPE_GRACE after the catch-up), are
-    skipped.
+    The events it logged are counted in ``seen``, so that their live copies are skipped
+    (:meth:`duplicate`) until the recorder calls :meth:`forget_events`. ``halt`` set: it
+    stops asking.
     """
 
-    run_id: str
-    run_dir: Path | None
-    history: HistoryClient | None
-    logger: Any  # tether_recorder.frames.FrameLogger
-    queue: collections.deque[tuple[str, bytes]]
-    wake: threading.Event
-    stopping: bool
-    seen: collections.Counter[tuple[int, str]]
-    from_history: int
-    caught_up: str
+    def __init__(self, history: HistoryClient, sink: Sink, agent_ids: list[str],
+                 halt: threading.Event, run_dir: Path | None = None) -> None:
+        self.history = history
+        self.sink = sink
+        self.agent_ids = agent_ids
+        self.halt = halt
+        self.run_dir = run_dir  # for a run that finished before we came
+        self.seen: collections.Counter[tuple[int, str]] = collections.Counter()
+        self.from_history = 0
 
-    def _emit(self, states: list[StateMsg]) -> None:
-        raise NotImplementedError
-
-    def _log_event(self, event: EventMsg) -> None:
-        raise NotImplementedError
-
-    def catch_up(self) -> None:
-        """Every state and event the world has recorded so far, before the live queue."""
+    def run(self) -> bool:
+        """Every state and event the world has recorded so far; True when a world answered
+        (its events are then in ``seen``)."""
         started = time.monotonic()
-        logged = self._fill(0, None)
-        if logged is None:  # no world answers: not started yet, or already gone
-            if self._replay_finished_run():
-                self.caught_up = f"recorded from the finished run directory {self.run_dir}"
-                print(f"recorder: {self.caught_up}", flush=True)
-            return
+        logged = self.fill(0, None)
+        if logged is None and self._finished_run() is None:
+            logged = self._ask_again()
+        if logged is None:  # no world answers: not started yet, or gone
+            self._replay_finished_run()
+            return False
         events = self._fetch_events()
-        timer = threading.Timer(DEDUPE_GRACE, self._queue_marker, ("dedupe_end",))
-        timer.daemon = True
-        timer.start()
         if logged or events:
-            self.caught_up = (f"caught up from the world's history: {logged} states, "
-                              f"{events} events in {time.monotonic() - started:.2f} s")
-            print(f"recorder: {self.caught_up}", flush=True)
+            print(f"recorder: caught up from the world's history: {logged} states, "
+                  f"{events} events in {time.monotonic() - started:.2f} s", flush=True)
+        return True
 
-    def _queue_marker(self, kind: str) -> None:
-        self.queue.append((kind, b""))
-        self.wake.set()
+    def _ask_again(self) -> int | None:
+        """The first fill, repeated while nobody answers, for WORLD_WAIT at most."""
+        deadline = time.monotonic() + WORLD_WAIT
+        while time.monotonic() < deadline and not self.halt.wait(WORLD_RETRY):
+            logged = self.fill(0, None)
+            if logged is not None:
+                return logged
+        return None
 
-    def _fill(self, first: int, last: int | None) -> int | None:
+    def fill(self, first: int, last: int | None) -> int | None:
         """Log the history's states first..last (None: up to the newest); the number
         logged, or None if no world answered at all."""
-        assert self.history is not None
-        ids = list(self.logger.scene.agent_ids)
         logged = 0
         answered = False
-        while not self.stopping:
+        while not self.halt.is_set():
             page = self.history.states(first, last)
             if page is None:
                 break
             answered = True
             try:
-                states = [s for m in page for s in states_of(m, ids)]
+                states = [s for m in page for s in states_of(m, self.agent_ids)]
             except WireError as exc:
                 print(f"recorder: ignored a bad history reply: {exc}", flush=True)
                 break
-            self._emit(states)
+            self.sink.log_states(states)
             self.from_history += len(states)
             logged += len(states)
             if not states or not page[-1].more:
@@ -194,42 +194,42 @@ class CatchUp:
 
     def _fetch_events(self) -> int:
         """Log every event the world has recorded; remember them against live duplicates."""
-        assert self.history is not None
         offset, count = 0, 0
-        while not self.stopping:
+        while not self.halt.is_set():
             page = self.history.events(offset)
             if not page:
                 break
             for event in events_of(page):
                 self.seen[event_key(event)] += 1
-                self._log_event(event)
+                self.sink.log_event(event)
                 count += 1
             offset = page[-1].events_next
             if not page[-1].more:
                 break
         return count
 
-    def _replay_finished_run(self) -> bool:
-        """If our run directory holds this run, finished: record it from there."""
-        from tether_recorder.offline import events_of as recorded_events
-        from tether_recorder.offline import states_of as recorded_states
+    def duplicate(self, event: EventMsg) -> bool:
+        """Whether a live event is a copy of one the history gave (then it is counted off)."""
+        key = event_key(event)
+        if self.seen[key] > 0:
+            self.seen[key] -= 1
+            return True
+        return False
 
+    def forget_events(self) -> None:
+        self.seen.clear()
+
+    def _finished_run(self) -> Path | None:
+        """Our run directory, if it holds this run, finished."""
         d = self.run_dir
         if d is None or not all((d / f).exists() for f in ("trajectory.npz", "metrics.npz")):
-            return False
-        try:
-            run_id = json.loads((d / "metrics.json").read_text(encoding="utf-8")).get("run_id")
-        except (OSError, json.JSONDecodeError):
-            return False
-        if run_id != self.run_id:  # a previous run's files (--force)
-            return False
-        batch: list[StateMsg] = []
-        for state in recorded_states(d):
-            batch.append(state)
-            if len(batch) == REPLAY_BATCH:
-                self._emit(batch)
-                batch = []
-        self._emit(batch)
-        for event in recorded_events(d):
-            self._log_event(plain(event))
-        return True
+            return None
+        if recorded_run_id(d) != self.history.run_id:  # a previous run's files (--force)
+            return None
+        return d
+
+    def _replay_finished_run(self) -> None:
+        d = self._finished_run()
+        if d is not None:
+            replay(d, self.sink)
+            print(f"recorder: recorded from the finished run directory {d}", flush=True)

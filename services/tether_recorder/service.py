@@ -9,14 +9,16 @@ worker takes the missing ticks from the world's history instead (memory stays
 flat however long the run); if it dies or is restarted, the world goes on too
 (the run directory's data is the world's).
 
-Catch-up (tether_recorder.catchup): subscribed first, the worker asks the
+Catch-up (tether_recorder.catchup.CatchUp): subscribed first, the worker asks the
 world's history (``world/history``) for every state it has and every recorded
 event, logs them, then goes on with the live queue; a live state that is not
 the next tick makes it fetch the ticks in between. Each tick is logged once
-(states at or below the last logged tick are skipped), and live events that the
-history already gave are skipped for DEDUPE_GRACE. With no world to answer and
-a finished run directory of this run, it records from that directory. So a
-recorder started late, or restarted after a crash, writes the whole run.
+(sink.OncePerTick skips states at or below the last logged tick), and live events
+that the history already gave are skipped for DEDUPE_GRACE. With a finished run
+directory of this run and no world to answer, it records from that directory;
+with neither, it asks again for catchup.WORLD_WAIT (a new session learns of the
+world's queryable only a moment after it opens). So a recorder started late, or
+restarted after a crash, writes the whole run.
 
 Lifecycle: sinks and the static scene first; then the subscribers; then the
 liveliness token ``alive/recorder/recorder`` (whoever sees it knows state 0
@@ -40,10 +42,11 @@ from pydantic import BaseModel
 from tether_bus import keys
 from tether_bus.codec import WireError, decode
 from tether_bus.config import ZenohOptions, open_session
-from tether_recorder.catchup import CatchUp, HistoryClient, event_key, plain
+from tether_recorder.catchup import CatchUp, HistoryClient, plain
 from tether_recorder.frames import FrameLogger
 from tether_recorder.options import ViewerOptions
 from tether_recorder.scene import Scene
+from tether_recorder.sink import OncePerTick
 from tether_schemas.wire import EventMsg, StateMsg
 
 if TYPE_CHECKING:
@@ -56,6 +59,9 @@ APPLICATION_ID = "tether"
 # subscriber on its own thread, so the token's end can overtake the last samples).
 LAST_STATE_GRACE = 2.0
 GONE_GRACE = 1.0
+# How long after the catch-up a live event equal to one the history gave is a duplicate
+# (they are published as they are recorded: a duplicate arrives within milliseconds).
+DEDUPE_GRACE = 2.0
 # Queue items taken and logged at once by the worker, and the pause after each batch so
 # that states gather: one call per entity kind for many ticks costs a fraction of one
 # call per tick (and Rerun sends to viewers every 200 ms anyway).
@@ -80,37 +86,41 @@ def new_recording(run_id: str, scene: Scene) -> tuple[Any, Any]:
     return rec, default_blueprint(scene)
 
 
-class Recorder(CatchUp):
+class Recorder:
     """The queue between zenoh's threads and the logging worker."""
 
     def __init__(self, run_id: str, logger: FrameLogger, run_dir: Path | None = None) -> None:
         self.run_id = run_id
         self.logger = logger
+        self.sink = OncePerTick(logger)
         self.run_dir = run_dir  # for a run that finished before we came
-        self.history: HistoryClient | None = None  # set once the session is open
+        self.catchup: CatchUp | None = None  # set once the session is open: attach()
         self.queue: collections.deque[tuple[str, bytes]] = collections.deque()
         self.bytes_in = 0  # of queued states; written by on_state only
         self.bytes_out = 0  # written by the worker only
         self.dropped = 0
-        self.from_history = 0
-        self.seen: collections.Counter[tuple[int, str]] = collections.Counter()
-        self.caught_up: str = ""
         self.wake = threading.Event()
         self.done = threading.Event()
         self.stopping = False
         self._halt = threading.Event()
         self.reason = ""
-        self.stop_tick: int | None = None
-        self.stop_seen_at = 0.0
         self.gone_at: float | None = None
-        self.last_tick = -1
         self.bad = 0
         self.max_backlog = 0
+
+    def attach(self, history: HistoryClient) -> None:
+        """The world's history, for the catch-up and for gaps in the live queue."""
+        self.catchup = CatchUp(history, self.sink, list(self.logger.scene.agent_ids),
+                               self._halt, self.run_dir)
+
+    @property
+    def from_history(self) -> int:
+        return self.catchup.from_history if self.catchup is not None else 0
 
     # -- zenoh threads: append and return ---------------------------------------------------
     def on_state(self, sample: Any) -> None:
         payload = sample.payload.to_bytes()
-        if self.history is not None and self.bytes_in - self.bytes_out > MAX_QUEUE_BYTES:
+        if self.catchup is not None and self.bytes_in - self.bytes_out > MAX_QUEUE_BYTES:
             self.dropped += 1  # the worker fetches it from the history when it gets there
             return
         self.bytes_in += len(payload)
@@ -138,8 +148,7 @@ class Recorder(CatchUp):
         does not use is the world's and the agents' (on a 2-core machine, logging the
         UF run tick by tick cost the world ~20% of its ticks/s).
         """
-        if self.history is not None:
-            self.catch_up()
+        self._catch_up()
         while not self.stopping and not self.done.is_set():
             items = self._take()
             if not items:
@@ -164,6 +173,19 @@ class Recorder(CatchUp):
             if len(self.queue) < MAX_BATCH and not self.done.is_set():
                 self._halt.wait(BATCH_INTERVAL)
 
+    def _catch_up(self) -> None:
+        """What the world has recorded, before the live queue. The live copies of the
+        history's events are skipped until a marker queued DEDUPE_GRACE later: only the
+        queue orders them against the live events."""
+        if self.catchup is not None and self.catchup.run():
+            timer = threading.Timer(DEDUPE_GRACE, self._queue_marker, ("dedupe_end",))
+            timer.daemon = True
+            timer.start()
+
+    def _queue_marker(self, kind: str) -> None:
+        self.queue.append((kind, b""))
+        self.wake.set()
+
     def _take(self) -> list[tuple[str, bytes]]:
         items: list[tuple[str, bytes]] = []
         taken = 0
@@ -178,27 +200,21 @@ class Recorder(CatchUp):
     # -- logging ------------------------------------------------------------------------
     def _log_states(self, states: list[StateMsg]) -> None:
         """Live states: skip ticks already logged; fetch the ones missing before a state."""
+        sink = self.sink
         fresh: list[StateMsg] = []
         for state in states:
-            top = fresh[-1].tick if fresh else self.last_tick
+            top = fresh[-1].tick if fresh else sink.last_tick
             if state.tick <= top:
                 continue
-            if state.tick > top + 1 and self.history is not None:
-                self._emit(fresh)
+            if state.tick > top + 1 and self.catchup is not None:
+                sink.log_states(fresh)
                 fresh = []
-                self._fill(self.last_tick + 1, state.tick - 1)
-                if self.last_tick + 1 < state.tick:
-                    print(f"recorder: ticks {self.last_tick + 1}-{state.tick - 1} are missing "
+                self.catchup.fill(sink.last_tick + 1, state.tick - 1)
+                if sink.last_tick + 1 < state.tick:
+                    print(f"recorder: ticks {sink.last_tick + 1}-{state.tick - 1} are missing "
                           "(the world's history did not give them)", flush=True)
             fresh.append(state)
-        self._emit(fresh)
-
-    def _emit(self, states: list[StateMsg]) -> None:
-        """Log states above the last logged tick, in order."""
-        states = [s for s in states if s.tick > self.last_tick]
-        if states:
-            self.logger.log_states(states)
-            self.last_tick = states[-1].tick
+        sink.log_states(fresh)
 
     def _decode(self, kind: str, payload: bytes, model: type[M]) -> M | None:
         try:
@@ -215,32 +231,24 @@ class Recorder(CatchUp):
             self.gone_at = time.monotonic()
             return
         if kind == "dedupe_end":
-            self.seen.clear()
+            if self.catchup is not None:  # always: only a catch-up queues it
+                self.catchup.forget_events()
             return
         event = self._decode(kind, payload, EventMsg)
         if event is None:
             return
         event = plain(event)
-        key = event_key(event)
-        if self.seen[key] > 0:  # the history gave it already
-            self.seen[key] -= 1
-            return
-        self._log_event(event)
-
-    def _log_event(self, event: EventMsg) -> None:
-        self.logger.log_event(event)
-        if event.kind == "run_stop":
-            self.stop_tick = event.tick
-            self.stop_seen_at = time.monotonic()
-            self.reason = f"the run stopped at tick {event.tick}"
+        if self.catchup is not None and self.catchup.duplicate(event):
+            return  # the history gave it already
+        self.sink.log_event(event)
 
     def _check_end(self) -> None:
         """Done once run_stop and its tick's state are logged; or when the last state never
         comes, or the world went away without a run_stop, after a grace with nothing queued."""
-        now = time.monotonic()
-        if self.stop_tick is not None and (self.last_tick >= self.stop_tick or (
-                not self.queue and now - self.stop_seen_at > LAST_STATE_GRACE)):
-            self._finish(self.reason)
+        now, sink = time.monotonic(), self.sink
+        if sink.stop_tick is not None and (sink.last_tick >= sink.stop_tick or (
+                not self.queue and now - sink.stop_seen_at > LAST_STATE_GRACE)):
+            self._finish(f"the run stopped at tick {sink.stop_tick}")
         elif self.gone_at is not None and not self.queue and now - self.gone_at > GONE_GRACE:
             self._finish("the world service went away without a run_stop")
 
@@ -302,7 +310,7 @@ def record(
                 session.liveliness().declare_subscriber(keys.alive_all(run_id),
                                                         recorder.on_token):
             # Subscribed first, then the history: no tick falls between the two.
-            recorder.history = HistoryClient(session, run_id)
+            recorder.attach(HistoryClient(session, run_id))
             worker.start()
             token = session.liveliness().declare_token(keys.alive(run_id, "recorder", "recorder"))
             try:

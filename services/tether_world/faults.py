@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tether_core.controllers import Command
-from tether_core.sensing import SensorReading
+from tether_core.reading import SensorReading
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario

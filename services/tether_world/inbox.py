@@ -14,8 +14,8 @@ import time
 from collections import Counter
 
 from tether_bus import keys
+from tether_bus.agentwire import command_of
 from tether_bus.codec import WireError, decode
-from tether_bus.fastpath import command_of
 from tether_bus.hostwire import commands_from
 from tether_core.controllers import Command
 from tether_schemas.wire import HostCommandMsg

@@ -1,11 +1,11 @@
 """`tether world`: the world service. Owns the true state and the clock, in lock-step.
 
-Tick k: publish every agent's reading of state k on its own sensor key; wait
-for each agent's command stamped k until the deadline; apply the scenario's
-miss policy (hold, zero or abort) to those that missed it, recording an event;
-integrate with the commands in agent order; publish state k+1. The run
-directory's data (trajectory.npz, metrics.json, events.jsonl) is written here,
-whoever else listens.
+The tick sequence is tether_world.lockstep's; the world's part of it is the
+bus (:class:`World`): it publishes every agent's reading of state k on its own
+sensor key (or one message per agent host), waits on its command inbox for
+each agent's command stamped k until the deadline, and publishes every state.
+The run directory's data (trajectory.npz, metrics.json, events.jsonl) is
+written here, whoever else listens.
 """
 
 from __future__ import annotations
@@ -17,20 +17,20 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from tether_bus import keys
-from tether_bus.codec import WireError, decode, pack, sensor_message
+from tether_bus.agentwire import sensor_message, sensor_payloads
+from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
-from tether_bus.fastpath import sensor_payloads
 from tether_bus.hostwire import host_sensor_message
-from tether_core.batch import from_readings
+from tether_core.controllers import Command
+from tether_core.reading import BatchReading, from_readings
 from tether_schemas.wire import ControlMsg, EventMsg
-from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
+from tether_world.faults import TickFaults
 from tether_world.history import History
 from tether_world.inbox import CommandInbox
+from tether_world.lockstep import LockStep, Readings
 from tether_world.rundir import RunDirectory
-from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
+from tether_world.simulation import Event, RunOutcome, Simulation
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -56,28 +56,24 @@ def state_message(sim: Simulation) -> dict[str, Any]:
 
 
 class World:
-    """One run of the world service on an open zenoh session."""
+    """The bus side of one run's lock-step on an open zenoh session (a lockstep.Agents):
+    readings out, commands in, liveliness and stop requests seen on the way."""
 
-    def __init__(self, session: Any, scenario: Scenario, run_id: str, run: RunDirectory,
-                 hosts: list[HostGroup] | None = None) -> None:
-
-        self.scenario = scenario
+    def __init__(self, session: Any, sim: Simulation, run_id: str, run: RunDirectory,
+                 deadline: float, hosts: list[HostGroup] | None = None) -> None:
+        self.sim = sim
         self.run_id = run_id
         self.run = run
-        self.sim = Simulation(scenario, history=False)  # its history is the tick log
+        self.deadline = deadline
         # --wire per-host: one reading message per host (id, first agent, end) and tick.
         self.hosts = hosts or []
-        self.inbox = CommandInbox(run_id, self.sim.agent_ids,
+        self.inbox = CommandInbox(run_id, sim.agent_ids,
                                   {h: set(range(lo, hi)) for h, lo, hi in self.hosts})
-        self.plan = FaultPlan(scenario)
-        self.tick_faults = TickFaults()
-        self.missed = 0
-        self.last = np.zeros((self.sim.n, 2))  # the "hold" policy's memory
         self.sensor_pubs = [] if self.hosts else [fast_publisher(session, keys.sensor(run_id, a))
-                                                  for a in self.sim.agent_ids]
+                                                  for a in sim.agent_ids]
         self.host_pubs = [fast_publisher(session, keys.host_sensor(run_id, h))
                           for h, _, _ in self.hosts]
-        self.host_agents = {h: list(self.sim.agent_ids[lo:hi]) for h, lo, hi in self.hosts}
+        self.host_agents = {h: list(sim.agent_ids[lo:hi]) for h, lo, hi in self.hosts}
         self.state_pub = fast_publisher(session, keys.state(run_id))
         self.events_pub = fast_publisher(session, keys.events(run_id))
         self._start = threading.Event()
@@ -155,84 +151,64 @@ class World:
         """Until the orchestrator says start (True), or stop, or the timeout (False)."""
         return self._start.wait(timeout) and self.inbox.stop_reason is None
 
-    def _report_liveliness(self) -> None:
-        """agent_lost / agent_alive events for the token changes since the last tick."""
-        while self.liveliness_changes:
-            agent, alive = self.liveliness_changes.popleft()
-            if self.sim.tick > 0 or not alive:
-                self.emit({"tick": self.sim.tick, "t": self.sim.t, "agent": agent,
-                           "kind": "agent_alive" if alive else "agent_lost"})
+    def publish_state(self, sim: Simulation) -> None:
+        self.state_pub.put(pack(state_message(sim)))
 
-    def publish_readings(self) -> None:
+    # -- lockstep.Agents ------------------------------------------------------------------
+    def send(self, readings: Readings, faults: TickFaults) -> None:
         """Open the inbox for the current tick and send every agent its reading.
 
         Agents the faults cut off get nothing; the inbox neither waits for them nor
         for agents whose command the faults will lose.
         """
-        sim = self.sim
-        self.tick_faults = self.plan.at(sim.tick)
-        tf = self.tick_faults
-        for event in tf.events:
-            self.emit(event)
-        self.inbox.open(sim.tick, ignore=tf.no_reading | tf.command_lost)
+        self.inbox.open(self.sim.tick, ignore=faults.no_reading | faults.command_lost)
         if self.hosts:
-            self._publish_batches(tf)
+            self._send_batches(readings, faults)
             return
-        if self.plan.transparent:
-            payloads = sensor_payloads(sim.read_batch(), sim.agent_ids)
+        if isinstance(readings, BatchReading):
+            payloads = sensor_payloads(readings, self.sim.agent_ids)
         else:
-            payloads = [pack(sensor_message(r)) for r in self.plan.readings(sim.readings(), tf)]
+            payloads = [pack(sensor_message(r)) for r in readings]
         for k, (payload, pub) in enumerate(zip(payloads, self.sensor_pubs, strict=True)):
-            if k not in tf.no_reading:
+            if k not in faults.no_reading:
                 pub.put(payload)
 
-    def _publish_batches(self, tf: TickFaults) -> None:
+    def _send_batches(self, readings: Readings, faults: TickFaults) -> None:
         """Per-host wire: each host gets its agents' readings (those the faults leave)."""
-        sim = self.sim
-        if self.plan.transparent:
-            batch = sim.read_batch()
+        if isinstance(readings, BatchReading):
+            batch = readings
         else:
-            batch = from_readings(self.plan.readings(sim.readings(), tf), range(sim.n),
-                                  self.inbox.index)
+            batch = from_readings(readings, range(self.sim.n), self.inbox.index)
         for (_, lo, hi), pub in zip(self.hosts, self.host_pubs, strict=True):
             share = batch.rows(lo, hi)
-            cut = [k - lo for k in tf.no_reading if lo <= k < hi]
+            cut = [k - lo for k in faults.no_reading if lo <= k < hi]
             if cut:
                 share = share.without(cut)
             pub.put(pack(host_sensor_message(share)))
 
-    def step(self, deadline: float, policy: str) -> str | None:
-        """One tick (its readings are out already); returns a reason to stop, or None."""
-        sim = self.sim
-        got = self.inbox.wait(deadline)
-        if self.inbox.stop_reason:
-            return self.inbox.stop_reason
-        self._report_liveliness()
-        assembled = assemble(sim.n, got, self.last, policy)
-        for key, reason, count in self.inbox.take_drops():
-            self.emit({"tick": sim.tick, "t": sim.t, "kind": "command_dropped", "key": key,
-                       "reason": reason, "count": count})
-        if assembled is None:
-            late = [a for k, a in enumerate(sim.agent_ids) if k not in got]
-            return (f"the commands of {', '.join(late[:10])} did not come and the miss "
-                    "policy is abort")
-        control, phi, missing = assembled
-        dead = self.inbox.dead() if missing else set()
-        for k in missing:
-            event = miss_event(sim, k, self.tick_faults, policy)
-            if k in dead and event["cause"] == "deadline":
-                event.update(kind="command_lost", cause="agent_dead")
-            self.emit(event)
-            self.missed += event["kind"] == "deadline_missed"
-        self.last = control
-        sim.advance(control, phi)
-        if not sim.done:
-            self.publish_readings()  # the agents work on k+1 while we measure it
-        for event in sim.measure():
-            self.emit(event)
-        self.run.log_state(sim)
-        self.state_pub.put(pack(state_message(sim)))
-        return None
+    def gather(self, faults: TickFaults) -> dict[int, Command]:
+        return self.inbox.wait(self.deadline)
+
+    def stop_reason(self) -> str | None:
+        return self.inbox.stop_reason
+
+    def notes(self, tick: int, t: float) -> list[Event]:
+        """agent_lost / agent_alive for the token changes since the last tick, then the
+        commands dropped since then."""
+        out: list[Event] = []
+        while self.liveliness_changes:
+            agent, alive = self.liveliness_changes.popleft()
+            if tick > 0 or not alive:
+                out.append({"tick": tick, "t": t, "agent": agent,
+                            "kind": "agent_alive" if alive else "agent_lost"})
+        out.extend({"tick": tick, "t": t, "kind": "command_dropped", "key": key,
+                    "reason": reason, "count": count}
+                   for key, reason, count in self.inbox.take_drops())
+        return out
+
+    def dead(self) -> set[int]:
+        return self.inbox.dead()
+
 
 def host_groups(agent_ids: tuple[str, ...], per_host: int) -> list[HostGroup]:
     """The agent hosts of ``--wire per-host``: ``h0``, ``h1``, ... with ``per_host``
@@ -255,11 +231,12 @@ def serve(
     """
     import zenoh
 
-    lock = scenario.lockstep
     run = RunDirectory.open(out)
     hosts = host_groups(scenario.agent_ids, per_host) if per_host > 0 else None
+    sim = Simulation(scenario, history=False)  # its history is the tick log
     with open_session(zenoh_options) as session:
-        world = World(session, scenario, run_id, run, hosts)
+        world = World(session, sim, run_id, run, scenario.lockstep.deadline, hosts)
+        lockstep = LockStep(sim, world, world.emit, run, on_state=world.publish_state)
         remote = zenoh.Locality.REMOTE
         with (
             session.declare_subscriber(keys.all_commands(run_id), world.on_command),
@@ -286,44 +263,13 @@ def serve(
                     started = time.perf_counter()
                     world.emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "distributed",
                                 "run_id": run_id})
-                    world.state_pub.put(pack(state_message(world.sim)))
-                    world.run.log_state(world.sim)
-                    world.publish_readings()
-                    status, reason = _loop(world, scenario, lock.deadline, lock.on_miss)
+                    status, reason = lockstep.run()
             except SystemExit:
                 status, reason = "terminated", "the world service received SIGTERM"
                 raise
             finally:
-                outcome = _finish(world, status, reason, time.perf_counter() - started)
+                outcome = lockstep.finish(status, reason, time.perf_counter() - started,
+                                          "distributed", run_id=run_id,
+                                          commands_dropped=world.inbox.dropped_total)
                 token.undeclare()
     return outcome
-
-
-def _loop(world: World, scenario: Scenario, deadline: float, policy: str) -> tuple[str, str]:
-    sim = world.sim
-    realtime = scenario.time.realtime
-    wall0 = time.perf_counter()
-    while not sim.done:
-        reason = world.step(deadline, policy)
-        if reason:
-            return ("aborted" if "abort" in reason else "stopped"), reason
-        if realtime > 0:
-            ahead = wall0 + sim.tick * sim.dt / realtime - time.perf_counter()
-            if ahead > 0:
-                time.sleep(ahead)  # pacing, not synchronisation
-    return "completed", ""
-
-
-def _finish(world: World, status: str, reason: str, wall: float) -> RunOutcome:
-    sim = world.sim
-    metrics = finish_metrics(sim, wall, status, mode="distributed")
-    metrics.update(missed_deadlines=world.missed, commands_dropped=world.inbox.dropped_total,
-                   run_id=world.run_id, stop_reason=reason, faults=world.plan.counts)
-    # The metrics ride along, so that an orchestrator on another machine (--attach) can
-    # report the run without reading the world's run directory.
-    stop = {"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status, "reason": reason,
-            "metrics": metrics}
-    world.run.write_results(sim, metrics)
-    world.emit(stop)
-    world.run.close()
-    return RunOutcome(status, metrics)

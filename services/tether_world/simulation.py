@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tether_core.batch import BatchReading
 from tether_core.dynamics import euler_step
 from tether_core.errors import SimulationError
 from tether_core.geometry import FloatArray, norms
@@ -28,7 +27,8 @@ from tether_core.metrics import (
     min_pair_distance,
     summarize,
 )
-from tether_core.sensing import SensorModel, SensorReading
+from tether_core.reading import BatchReading, SensorReading
+from tether_core.sensing import SensorModel
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario

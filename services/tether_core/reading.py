@@ -1,5 +1,6 @@
-"""Many agents' readings as flat arrays: what a host of agents (or the in-process runner)
-gets in one piece instead of one :class:`SensorReading` object per agent.
+"""What an agent's sensor reads: one agent's :class:`SensorReading`, and many agents'
+readings as flat arrays, :class:`BatchReading` (what a host of agents, or the in-process
+runner, gets in one piece instead of one object per agent).
 
 Agent ``r`` of a batch owns the rows ``starts[r]:starts[r + 1]`` of the
 neighbour arrays and ``obstacle_starts[r]:obstacle_starts[r + 1]`` of the
@@ -8,21 +9,33 @@ works on a batch reads only its own agent's rows for that agent's answer, so
 each agent still sees only its own reading. Neighbours are named by their
 index in the scenario's agent order (the scenario fixes it for everyone).
 
-The floats are the ones a :class:`SensorReading` holds, bit for bit:
-:meth:`BatchReading.readings` and :func:`from_readings` convert both ways.
+The floats of a batch are the ones its :class:`SensorReading` objects hold, bit
+for bit: :meth:`BatchReading.readings` and :func:`from_readings` convert both ways.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from tether_core.sensing import SensorReading
-
 IntArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """One agent's reading at one tick: plain floats, neighbours in agent order."""
+
+    tick: int
+    t: float
+    neighbor_ids: tuple[str, ...]
+    neighbor_rel: Sequence[Sequence[float]]  # (n, 2): p_j - p_i
+    neighbor_heading: Sequence[float]  # (n,): wrap(theta_j - theta_i); 0 for single integrators
+    obstacle_rel: Sequence[Sequence[float]]  # (m, 2): p_k - p_i
+    boundary: Sequence[float]  # (2,): nearest boundary point - p_i
+    heading: float  # own compass heading theta_i
+    position: Sequence[float] | None = None  # (2,): own absolute position, informed only
 
 
 @dataclass(frozen=True)
@@ -77,13 +90,6 @@ class BatchReading:
 
     def readings(self, agent_ids: Sequence[str]) -> list[SensorReading]:
         """One :class:`SensorReading` per agent (``agent_ids``: the scenario's ids)."""
-        return [SensorReading(tick=self.tick, t=self.t, **(f | {"neighbor_ids":
-                                                                tuple(f["neighbor_ids"])}))
-                for f in self.per_agent(agent_ids)]
-
-    def per_agent(self, agent_ids: Sequence[str]) -> list[dict[str, Any]]:
-        """Each agent's own fields as plain lists and floats, in SensorMsg's order (what
-        the world packs per agent, and what a SensorReading holds)."""
         ids = [agent_ids[j] for j in self.neighbor.tolist()]
         rel, heading = self.neighbor_rel.tolist(), self.neighbor_heading.tolist()
         obstacles = self.obstacle_rel.tolist()
@@ -93,10 +99,11 @@ class BatchReading:
         out = []
         for r in range(self.n):
             lo, hi, olo, ohi = starts[r], starts[r + 1], ostarts[r], ostarts[r + 1]
-            out.append({"neighbor_ids": ids[lo:hi], "neighbor_rel": rel[lo:hi],
-                        "neighbor_heading": heading[lo:hi], "obstacle_rel": obstacles[olo:ohi],
-                        "boundary": boundary[r], "heading": own[r],
-                        "position": where[r] if informed[r] else None})
+            out.append(SensorReading(
+                tick=self.tick, t=self.t, neighbor_ids=tuple(ids[lo:hi]),
+                neighbor_rel=rel[lo:hi], neighbor_heading=heading[lo:hi],
+                obstacle_rel=obstacles[olo:ohi], boundary=boundary[r], heading=own[r],
+                position=where[r] if informed[r] else None))
         return out
 
 

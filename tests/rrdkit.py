@@ -1,4 +1,4 @@
-"""Reading a recording back with Rerun's own tools: what the tests and users check.
+"""Reading a recording back with Rerun's own tools: what the tests check.
 
 ``ticks_by_entity`` uses the SDK's reader (rerun.chunk.RrdReader, which also
 reads files without a footer, e.g. from a killed writer); ``verify`` runs

@@ -1,0 +1,186 @@
+"""The lock-step loop (DESIGN.md, "Lock-step time"), written once for both modes.
+
+Tick k: the fault plan of tick k (its events); every agent's reading of state k,
+less what the faults take away; the agents' commands for tick k, gathered;
+assembled in agent order with the miss policy for the missing (and an event
+each); the integration to state k+1; state k+1's readings handed out at once
+(so that distributed agents compute while the world measures); state k+1
+measured (edge events) and logged; then real-time pacing.
+
+The one thing the modes do differently is how commands are gathered, an
+:class:`Agents`: the in-process runner calls every agent's controller itself
+(tether_orchestrator.inprocess), the world service publishes the readings on
+the bus and waits on its command inbox (tether_world.service). Everything
+else, and so every bit of the trajectory, comes from this module.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+from tether_core.controllers import Command
+from tether_core.reading import BatchReading, SensorReading
+from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
+from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
+
+if TYPE_CHECKING:
+    from tether_world.rundir import RunDirectory
+
+# A tick's readings: the sensor's batch as it is, or (noise, delays) one per agent.
+Readings = BatchReading | list[SensorReading]
+# A tick's commands: by agent index (some may be missing), or every agent's as arrays
+# (control (n, 2), phi (n,)) when all answered at once.
+Answers = dict[int, Command] | tuple[np.ndarray, np.ndarray]
+# How a run ended early: (status, reason).
+Stop = tuple[str, str]
+
+
+class Agents(Protocol):
+    """How the commands of a tick are gathered: the one difference between the modes."""
+
+    def send(self, readings: Readings, faults: TickFaults) -> None:
+        """Hand out state k's readings, to every agent but ``faults.no_reading``."""
+
+    def gather(self, faults: TickFaults) -> Answers:
+        """Tick k's commands; none of ``faults.no_reading`` or ``faults.command_lost``."""
+
+    def stop_reason(self) -> str | None:
+        """Why the run must stop now (a stop request), or None."""
+
+    def notes(self, tick: int, t: float) -> list[Event]:
+        """Events found while gathering (liveliness changes, dropped commands)."""
+
+    def dead(self) -> set[int]:
+        """Agents known to be gone: their missing commands are lost, not late."""
+
+
+class Pacer:
+    """With realtime r > 0, keeps simulated time at r times wall-clock time."""
+
+    def __init__(self, realtime: float, dt: float) -> None:
+        self.realtime = realtime
+        self.dt = dt
+        self.start = time.perf_counter()
+
+    def restart(self) -> None:
+        self.start = time.perf_counter()
+
+    def wait(self, tick: int) -> None:
+        if self.realtime > 0:
+            ahead = self.start + tick * self.dt / self.realtime - time.perf_counter()
+            if ahead > 0:
+                time.sleep(ahead)  # pacing, not synchronisation
+
+
+class LockStep:
+    """One run's tick sequence over ``sim``, with commands from ``agents``.
+
+    ``emit`` records an event (and, in the world service, publishes it); ``run`` is
+    the run directory whose tick log gets every state (None: nothing is written);
+    ``on_state`` sees every state once it is logged (the world publishes it, the
+    in-process runner shows progress).
+    """
+
+    def __init__(self, sim: Simulation, agents: Agents, emit: Callable[[Event], None],
+                 run: RunDirectory | None = None,
+                 on_state: Callable[[Simulation], None] | None = None) -> None:
+        scenario = sim.scenario
+        self.sim = sim
+        self.agents = agents
+        self.emit = emit
+        self.rundir = run
+        self.on_state = on_state
+        self.plan = FaultPlan(scenario)
+        self.policy = scenario.lockstep.on_miss
+        self.pacer = Pacer(scenario.time.realtime, sim.dt)
+        self.faults = TickFaults()
+        self.last = np.zeros((sim.n, 2))  # the "hold" policy's memory
+        self.missed = 0
+
+    def run(self) -> Stop:
+        """From state 0 to the last tick, a stop request or an abort: (status, reason)."""
+        self._state_done()
+        self._hand_out()
+        self.pacer.restart()
+        while not self.sim.done:
+            stop = self.step()
+            if stop is not None:
+                return stop
+            self.pacer.wait(self.sim.tick)
+        return "completed", ""
+
+    def step(self) -> Stop | None:
+        """Tick k, whose readings are out already; a reason to stop, or None."""
+        sim = self.sim
+        answers = self.agents.gather(self.faults)
+        reason = self.agents.stop_reason()
+        if reason:
+            return "stopped", reason
+        for event in self.agents.notes(sim.tick, sim.t):
+            self.emit(event)
+        assembled = self._assemble(answers)
+        if assembled is None:
+            late = [a for k, a in enumerate(sim.agent_ids) if k not in answers]
+            return "aborted", (f"the commands of {', '.join(late[:10])} did not come and the "
+                               "miss policy is abort")
+        control, phi, missing = assembled
+        dead = self.agents.dead() if missing else set()
+        for k in missing:
+            event = miss_event(sim, k, self.faults, self.policy)
+            if k in dead and event["cause"] == "deadline":
+                event.update(kind="command_lost", cause="agent_dead")
+            self.emit(event)
+            self.missed += event["kind"] == "deadline_missed"
+        self.last = control
+        sim.advance(control, phi)
+        if not sim.done:
+            self._hand_out()  # the agents work on k+1 while we measure it
+        for event in sim.measure():
+            self.emit(event)
+        self._state_done()
+        return None
+
+    def finish(self, status: str, reason: str, wall: float, mode: str,
+               **extra: Any) -> RunOutcome:
+        """metrics.json and the run's arrays, then the run_stop event (with the metrics,
+        so that an orchestrator on another machine can report the run without reading
+        the run directory)."""
+        sim = self.sim
+        metrics = finish_metrics(sim, wall, status, mode=mode)
+        metrics.update(missed_deadlines=self.missed, stop_reason=reason,
+                       faults=self.plan.counts, **extra)
+        if self.rundir is not None:
+            self.rundir.write_results(sim, metrics)
+        self.emit({"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status,
+                   "reason": reason, "metrics": metrics})
+        if self.rundir is not None:
+            self.rundir.close()
+        return RunOutcome(status, metrics)
+
+    def _hand_out(self) -> None:
+        """The faults of the current tick, and every agent's reading of its state."""
+        sim = self.sim
+        self.faults = faults = self.plan.at(sim.tick)
+        for event in faults.events:
+            self.emit(event)
+        if self.plan.transparent:
+            readings: Readings = sim.read_batch()
+        else:
+            readings = self.plan.readings(sim.readings(), faults)
+        self.agents.send(readings, faults)
+
+    def _assemble(self, answers: Answers) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
+        if isinstance(answers, tuple):
+            control, phi = answers
+            return control, phi, []
+        return assemble(self.sim.n, answers, self.last, self.policy)
+
+    def _state_done(self) -> None:
+        if self.rundir is not None:
+            self.rundir.log_state(self.sim)
+        if self.on_state is not None:
+            self.on_state(self.sim)
