@@ -140,15 +140,17 @@ def _memory(results: dict[str, Any]) -> list[str]:
                  task="formation", recorder=True, n=sizes[-1]) if sizes else {}
     per = host.get("spec", {}).get("per_process", 0)
     long_run = _find(results, "memory")
-    return [
+    lines = [
         "**Memory** (peak resident set size):", "",
         f"- one agent process (uf_formation): {_fmt(uf.get('agent_process_peak_mb'))} MB",
         f"- an agent host of {per} agents (N = {sizes[-1] if sizes else '—'}, per-host wire): "
         f"{_fmt(host.get('agent_process_peak_mb'))} MB",
-        f"- the recorder over a {long_run.get('ticks', '—')}-tick run: "
-        f"{_fmt(long_run.get('recorder_mb_q2'))} MB (second quarter) → "
-        f"{_fmt(long_run.get('recorder_mb_q4'))} MB (last quarter)", "",
     ]
+    if long_run.get("recorder_mb_q4") is not None:  # a quick run does not measure it
+        lines.append(f"- the recorder over a {long_run.get('ticks', '—')}-tick run: "
+                     f"{_fmt(long_run.get('recorder_mb_q2'))} MB (second quarter) → "
+                     f"{_fmt(long_run.get('recorder_mb_q4'))} MB (last quarter)")
+    return [*lines, ""]
 
 
 def plot(results: dict[str, Any], path: Path) -> None:

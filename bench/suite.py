@@ -1,7 +1,7 @@
 """Tether's benchmark suite: every figure of the README's results table, in one run.
 
-    python bench/suite.py                 # the full suite (~6 min on 2 cores)
-    python bench/suite.py --repeat 3      # medians of 3 (what the README's table shows)
+    python bench/suite.py                 # the full suite (2 min 11 s on 2 cores)
+    python bench/suite.py --repeat 3 --out bench/results   # the README's table (medians of 3)
     python bench/suite.py --quick         # small sizes, a smoke test (~1 min)
 
 Measures, on the machine it runs on, each figure in a fresh process:
@@ -146,9 +146,10 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[1:]))
-    parser.add_argument("--out", type=Path, default=HERE / "results",
-                        help="directory for results.json, results.md, rate_vs_n.png "
-                             "(default bench/results)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="directory for results.json, results.md, rate_vs_n.png (default "
+                             "runs/bench-TIME; the committed reference is updated only by "
+                             "an explicit --out bench/results)")
     parser.add_argument("--quick", action="store_true",
                         help="small sizes and short runs: checks the suite, not the machine")
     parser.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
@@ -163,6 +164,8 @@ def main() -> int:
     sizes = args.sizes or ([20, 60] if args.quick else [20, 100, 300, 1000])
     big = args.big if args.big is not None else ([200] if args.quick else [10000])
     steps = plan(sizes, args.hosts, big, args.quick)
+    if args.out is None:  # a smoke run must not replace the reference results
+        args.out = Path("runs") / time.strftime("bench-%Y%m%d-%H%M%S")
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"machine": machine(), "hosts": args.hosts, "quick": args.quick,
                                "command": " ".join(["python", "bench/suite.py", *sys.argv[1:]]),

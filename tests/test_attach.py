@@ -116,7 +116,7 @@ def test_a_lost_agent_stops_the_run_with_its_name(services: Services) -> None:
     services.world_and_agents(["r0", "r1", "r2", "r3"])
     killed: list[int] = []
 
-    def progress(tick: int, total: int) -> None:
+    def progress(tick: int, total: int, note: str = "") -> None:
         if tick >= 5 and not killed:
             services.processes["r1"].send_signal(signal.SIGKILL)
             killed.append(tick)

@@ -86,7 +86,7 @@ def test_a_killed_agent_is_restarted_and_the_run_completes(tmp_path: Path) -> No
     started: list[Children] = []
     killed = threading.Event()
 
-    def progress(tick: int, total: int) -> None:
+    def progress(tick: int, total: int, note: str = "") -> None:
         if tick >= 5 and not killed.is_set():
             victim = next(c for c in started[0].children if c.name == "agent-r1")
             os.kill(victim.process.pid, signal.SIGKILL)
@@ -224,7 +224,7 @@ def test_a_killed_world_leaves_a_finished_run_directory(tmp_path: Path) -> None:
     started: list[Children] = []
     killed = threading.Event()
 
-    def progress(tick: int, total: int) -> None:
+    def progress(tick: int, total: int, note: str = "") -> None:
         if tick >= 10 and not killed.is_set():
             world = next(c for c in started[0].children if c.name == "world")
             os.kill(world.process.pid, signal.SIGKILL)

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tether_agent.registry import formation_params
+from tether_agent.laws import formation_params
+from tether_agent.team import agent_info
 from tether_core.formation import formation_control
 from tether_core.formation_batch import FormationBatch
 from tether_core.reading import from_readings
@@ -24,7 +25,7 @@ from scenarios import formation
 def scalar(scenario: Scenario, readings: list, rows: list[int]) -> tuple[np.ndarray, np.ndarray]:
     out, phis = [], []
     for r, k in zip(readings, rows, strict=True):
-        control, phi = formation_control(r, formation_params(scenario, scenario.agent_ids[k]))
+        control, phi = formation_control(r, formation_params(agent_info(scenario, k)))
         out.append(control)
         phis.append(phi)
     return np.array(out).reshape(-1, 2), np.array(phis)
@@ -32,7 +33,7 @@ def scalar(scenario: Scenario, readings: list, rows: list[int]) -> tuple[np.ndar
 
 def batch_of(scenario: Scenario, rows: list[int]) -> FormationBatch:
     index = {a: k for k, a in enumerate(scenario.agent_ids)}
-    params = [formation_params(scenario, scenario.agent_ids[k]) for k in rows]
+    params = [formation_params(agent_info(scenario, k)) for k in rows]
     return FormationBatch.build(params, rows, index)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from proctools import wait_until
-from tether_agent.registry import make_controller
+from tether_agent.team import Team
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, open_session
@@ -48,12 +48,12 @@ def live_run(path: Path, ticks: int) -> tuple[Simulation, list[dict[str, Any]], 
     run = RunDirectory.create(path)
     run.write_scenario(s)
     sim = Simulation(s)
-    controllers = [make_controller(s, a) for a in sim.agent_ids]
+    team = Team(s, range(sim.n))
     published = [state_message(sim)]
     run.log_state(sim)
     run.event({"tick": 0, "t": 0.0, "kind": "run_start", "run_id": "hist-1"})
     for _ in range(ticks):
-        commands = [c.step(r) for c, r in zip(controllers, sim.readings(), strict=True)]
+        commands = [team.answer_one(k, r) for k, r in enumerate(sim.readings())]
         sim.step(np.array([c.control for c in commands]), np.array([c.phi for c in commands]))
         run.log_state(sim)
         published.append(state_message(sim))

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tether_agent.registry import make_controller
+from tether_agent.team import Team
+from tether_core.controllers import Command
 from tether_core.errors import SimulationError
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
@@ -40,7 +41,8 @@ def test_edge_break_and_restore_events() -> None:
     assert events[0]["agents"] == ["a0", "a1"] and events[0]["tick"] == 2
     # a0 cannot see its formation neighbour: b_01 = 0, phi = 1, it holds still.
     reading = sim.readings()[0]
-    command = make_controller(sim.scenario, "a0").step(reading)
+    command = Team(sim.scenario, [0]).answer_one(0, reading)
+    assert isinstance(command, Command)
     assert command.phi == 1.0
     assert command.control == (0.0, 0.0)
     events = sim.step(np.array([[0.0, 0.0], [-3.0, 0.0], [0.0, 0.0]]))

@@ -30,16 +30,16 @@ def scenario(duration: float = 3.0):  # type: ignore[no-untyped-def]
 
 def crashed_run(tmp_path: Path, ticks: int) -> Simulation:
     """A run that stops after ``ticks`` steps without closing its run directory."""
-    from tether_agent.registry import make_controller
+    from tether_agent.team import Team
 
     s = scenario()
     run = RunDirectory.create(tmp_path)
     run.write_scenario(s)
     sim = Simulation(s)
-    controllers = [make_controller(s, a) for a in sim.agent_ids]
+    team = Team(s, range(sim.n))
     run.log_state(sim)
     for _ in range(ticks):
-        commands = [c.step(r) for c, r in zip(controllers, sim.readings(), strict=True)]
+        commands = [team.answer_one(k, r) for k, r in enumerate(sim.readings())]
         sim.step(np.array([c.control for c in commands]), np.array([c.phi for c in commands]))
         run.log_state(sim)
     return sim  # no write_arrays, no close: as if the process died here

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from tether_core.errors import Problem
 
 from .faults import KillAgent, StallAgent
-from .scenario import MAX_TICK_AGENTS, FormationTask, RendezvousTask, Scenario
+from .scenario import MAX_TICK_AGENTS, FormationTask, FreeTask, RendezvousTask, Scenario
 
 Add = Callable[[Problem], None]
 
@@ -102,7 +102,7 @@ def _check_faults(s: Scenario, index: dict[str, int], add: Add) -> None:
 def _check_agents(s: Scenario, add: Add) -> dict[str, int]:
     """Ids, dynamics and start lengths; returns id -> index of its first use."""
     index: dict[str, int] = {}
-    want = _TASK_DYNAMICS[s.task.kind]
+    want = _TASK_DYNAMICS.get(s.task.kind)  # a free task takes either
     for i, a in enumerate(s.agents):
         if a.id in index:
             add(Problem(f"agents[{i}].id",
@@ -110,7 +110,7 @@ def _check_agents(s: Scenario, add: Add) -> dict[str, int]:
                         "ids must be unique"))
         else:
             index[a.id] = i
-        if a.dynamics != want:
+        if want is not None and a.dynamics != want:
             add(Problem(f"agents[{i}].dynamics",
                         f"a {s.task.kind} task needs {want} agents, got {a.dynamics}"))
         n, form = _START_LENGTH[a.dynamics]
@@ -197,7 +197,8 @@ def _check_formation(s: Scenario, t: FormationTask, index: dict[str, int], add: 
                         "same formation, so the formation would be a collision"))
 
 
-def _check_rendezvous(s: Scenario, t: RendezvousTask, index: dict[str, int], add: Add) -> None:
+def _check_rendezvous(s: Scenario, t: RendezvousTask | FreeTask, index: dict[str, int],
+                      add: Add) -> None:
     seen: dict[str, int] = {}
     for k, aid in enumerate(t.informed):
         if aid not in index:
@@ -207,7 +208,7 @@ def _check_rendezvous(s: Scenario, t: RendezvousTask, index: dict[str, int], add
             add(Problem(f"task.informed[{k}]", f"{aid!r} is already listed at "
                                                f"task.informed[{seen[aid]}]"))
         seen.setdefault(aid, k)
-    if math.hypot(*t.goal) >= s.world.workspace_radius:
+    if isinstance(t, RendezvousTask) and math.hypot(*t.goal) >= s.world.workspace_radius:
         add(Problem("task.goal",
                     f"goal {_pt(t.goal)} is outside the workspace; expected less than "
                     f"world.workspace_radius {s.world.workspace_radius:g} m from the origin"))
@@ -247,7 +248,8 @@ def _check_starts(s: Scenario, index: dict[str, int], add: Add) -> None:
                                 f"desired edge {a_id}-{b_id} is {d:.4g} m long at the given "
                                 f"starts, expected shorter than world.sensing_radius {rc:g} m: "
                                 "the paper assumes the initial graph contains the desired graph"))
-    elif (len(pos) == len(s.agents) and all(aid in pos for aid in s.task.informed)
+    elif (isinstance(s.task, RendezvousTask)
+          and len(pos) == len(s.agents) and all(aid in pos for aid in s.task.informed)
           # a start outside is reported above; one at 1e308 m would overflow the k-d tree
           and all(math.hypot(*p) < w.workspace_radius for p in pos.values())):
         _check_rooted(s, s.task, index, add)

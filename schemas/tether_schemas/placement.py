@@ -127,8 +127,10 @@ class _Placer:
                 self.nbrs[index[a_id]].append(index[b_id])
                 self.nbrs[index[b_id]].append(index[a_id])
             self.shape = np.array([s.task.shape[a.id] for a in s.agents], dtype=np.float64)
-        else:
+        elif s.task.kind == "rendezvous":
             self.informed = [index[a] for a in s.task.informed]
+        else:  # free: one connected proximity graph, grown from the first agent
+            self.informed = [0]
         self.longest_edge = max((math.dist(self.shape[u], self.shape[v])
                                  for u in range(self.n) for v in self.nbrs[u]), default=0.0)
         self.rejected = {"region": 0, "obstacle": 0, "edge": 0, "pair": 0, "link": 0}
@@ -312,8 +314,10 @@ class _Placer:
                 "task.collision_buffer"))])
         if isinstance(self.s.task, FormationTask):
             rules = f"every desired edge shorter than {lim} m"
-        else:
+        elif self.s.task.kind == "rendezvous":
             rules = f"every robot linked to an informed robot by hops shorter than {lim} m"
+        else:
+            rules = f"every agent linked to the others by hops shorter than {lim} m"
         rules += f", every pair farther than {d1} m, clear of obstacles and the boundary by {d1} m"
         hints = {
             "region": "move placement.center or enlarge placement.radius so that the disk lies "

@@ -14,7 +14,7 @@ Integers are accepted where floats are expected.
 from __future__ import annotations
 
 import json
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
@@ -125,6 +125,30 @@ class WorldConfig(BaseModel):
     )
 
 
+# "name" (a registered controller) or "package.module:ClassName".
+CONTROLLER_PATTERN = r"^[A-Za-z_][A-Za-z0-9_.-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$"
+
+
+class ControllerSpec(BaseModel):
+    """Which controller an agent runs (tether_agent.registry), and its parameters."""
+
+    model_config = _CONFIG
+
+    use: str = Field(
+        pattern=CONTROLLER_PATTERN, max_length=200,
+        description="A registered controller name (`tether controllers` lists them) or an "
+        "import path package.module:ClassName.",
+    )
+    params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="The controller's parameters, validated against its Params model.",
+    )
+
+
+_CONTROLLER_FIELD = Field(
+    None, description="The agents' controller; default: the paper's law for the task.")
+
+
 class FormationTask(BaseModel):
     """Formation control of single integrators with the decentralized navigation function."""
 
@@ -153,6 +177,7 @@ class FormationTask(BaseModel):
         gt=0,
         description="Converged when the sum over desired edges of the squared error is below it.",
     )
+    controller: ControllerSpec | None = _CONTROLLER_FIELD
 
 
 class RendezvousTask(BaseModel):
@@ -190,9 +215,33 @@ class RendezvousTask(BaseModel):
             "an orientation term for followers so that theta* is reached; see docs/heading.md."
         ),
     )
+    controller: ControllerSpec | None = _CONTROLLER_FIELD
 
 
-Task = Annotated[FormationTask | RendezvousTask, Field(discriminator="kind")]
+class FreeTask(BaseModel):
+    """No built-in goal: the agents run the controllers the scenario names, and the run is
+    measured by the generic metrics only (connectivity, Fiedler value, distances)."""
+
+    model_config = _CONFIG
+
+    kind: Literal["free"] = Field(description="Task kind.")
+    controller: ControllerSpec | None = Field(
+        None, description="The agents' controller (required unless every agent names one).")
+    informed: list[str] = Field(
+        default_factory=list,
+        description="Ids of the agents whose sensor also reads their own absolute position.",
+    )
+    collision_buffer: Num = Field(
+        0.4, gt=0, description="delta_1 in m: random placement keeps agents this far apart, "
+        "and from obstacles and the boundary.",
+    )
+    connectivity_buffer: Num = Field(
+        0.4, gt=0, description="delta_2 in m: random placement links agents closer than "
+        "sensing_radius - delta_2.",
+    )
+
+
+Task = Annotated[FormationTask | RendezvousTask | FreeTask, Field(discriminator="kind")]
 
 
 class AgentSpec(BaseModel):
@@ -204,7 +253,7 @@ class AgentSpec(BaseModel):
         description="1 to 64 letters, digits, '_' or '-'; part of the agent's Zenoh keys."
     )
     dynamics: Literal["single_integrator", "unicycle"] = Field(
-        description="single_integrator (formation) or unicycle (rendezvous)."
+        description="single_integrator (formation) or unicycle (rendezvous; either for free)."
     )
     start: list[Num] | None = Field(
         None,
@@ -213,6 +262,9 @@ class AgentSpec(BaseModel):
         description="[x, y] for a single_integrator, [x, y, theta] for a unicycle; "
         "omitted: chosen by `placement`.",
     )
+    controller: ControllerSpec | None = Field(
+        None, description="This agent's own controller, instead of task.controller (mixed "
+        "teams).")
 
 
 class RandomPlacement(BaseModel):
@@ -286,7 +338,7 @@ class Scenario(BaseModel):
     )
     time: TimeConfig = Field(description="Simulated time.")
     world: WorldConfig = Field(description="Workspace, sensing radius and obstacles.")
-    task: Task = Field(description="The control task: formation or rendezvous.")
+    task: Task = Field(description="The control task: formation, rendezvous or free.")
     agents: list[AgentSpec] = Field(
         min_length=1, max_length=MAX_AGENTS, description="The agents, in the order commands apply."
     )

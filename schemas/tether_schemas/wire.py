@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sized
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, RootModel, model_validator
 
 _WIRE = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
@@ -59,6 +59,31 @@ class CommandMsg(BaseModel):
     phi: Finite = Field(description="The agent's phi_i at its reading (diagnostic, in [0, 1]).")
 
 
+ErrorText = Annotated[str, Field(max_length=500)]
+
+
+class NoCommandMsg(BaseModel):
+    """one agent -> world: no command for tick k, and why, so that the world applies the
+    miss policy at once instead of waiting for the deadline."""
+
+    model_config = _WIRE
+    kind: Literal["no_command"] = "no_command"
+    tick: Tick
+    reason: Literal["controller_error", "invalid_command"] = Field(
+        description="The agent's controller raised, or answered something that is not two "
+        "finite numbers.")
+    error: ErrorText = Field("", description="The exception or what was wrong, in a line.")
+
+
+class HostFailure(BaseModel):
+    """One agent of a host that answered without a command (as NoCommandMsg)."""
+
+    model_config = _WIRE
+    agent: int = Field(ge=0, description="Scenario index of the agent.")
+    reason: Literal["controller_error", "invalid_command"]
+    error: ErrorText = ""
+
+
 Blob = Annotated[bytes, Field(max_length=64 * 1024 * 1024)]
 
 
@@ -96,6 +121,9 @@ class HostCommandMsg(BaseModel):
     agents: Blob = Field(description="int64 (n,): scenario indices, as in the reading.")
     control: Blob = Field(description="float64 (n, 2): each agent's control.")
     phi: Blob = Field(description="float64 (n,): each agent's phi_i.")
+    failed: list[HostFailure] = Field(
+        default_factory=list, max_length=100_000,
+        description="The host's agents that answered this tick without a command, and why.")
 
 
 class StateMsg(BaseModel):
@@ -150,5 +178,55 @@ class ControlMsg(BaseModel):
     reason: str = ""
 
 
-Message = Annotated[SensorMsg | CommandMsg | StateMsg | ControlMsg, Field(discriminator="kind")]
+class CtlMsg(BaseModel):
+    """operator -> world (a query on world/ctl): change or ask about the run's clock."""
 
+    model_config = _WIRE
+    kind: Literal["ctl"] = "ctl"
+    op: Literal["pause", "resume", "step", "rate", "status", "stop"] = Field(
+        description="pause: stop the clock at the next tick; resume; step: advance n ticks, "
+        "then pause; rate: real-time factor (0: as fast as possible); status; stop the run.")
+    n: int = Field(1, ge=1, le=MAX_TICK, description="Ticks to advance (step).")
+    factor: Finite = Field(0.0, ge=0.0, le=1e6, description="Real-time factor (rate).")
+    reason: str = Field("", max_length=500, description="Why the run is stopped (stop).")
+
+
+class CtlReply(BaseModel):
+    """world -> operator: the run's clock after the command."""
+
+    model_config = _WIRE
+    kind: Literal["ctl_reply"] = "ctl_reply"
+    ok: bool = Field(description="The command was applied.")
+    message: str = Field("", max_length=1000, description="What was done, or why not.")
+    run_id: str
+    tick: Tick
+    t: Finite
+    ticks: Tick = Field(description="The run's last tick.")
+    state: Literal["waiting", "running", "paused", "stopped"]
+    rate: Finite = Field(description="Real-time factor in force (0: as fast as possible).")
+    alive: list[str] = Field(description="The agents whose liveliness token the world sees.")
+
+
+Message = Annotated[SensorMsg | CommandMsg | NoCommandMsg | StateMsg | ControlMsg,
+                    Field(discriminator="kind")]
+
+
+class AnswerMsg(RootModel[Annotated[CommandMsg | NoCommandMsg, Field(discriminator="kind")]]):
+    """What an agent may put on its command key: its command, or why it has none."""
+
+    model_config = ConfigDict(frozen=True)
+
+
+
+WIRE_MESSAGES: tuple[type[BaseModel], ...] = (
+    SensorMsg, CommandMsg, NoCommandMsg, HostSensorMsg, HostCommandMsg, StateMsg, EventMsg,
+    ControlMsg, CtlMsg, CtlReply)
+
+
+def wire_json_schema() -> dict[str, object]:
+    """The JSON Schema of every message on the bus (`tether schema --wire`), by name."""
+    from pydantic.json_schema import models_json_schema
+
+    _, defs = models_json_schema([(m, "validation") for m in WIRE_MESSAGES],
+                                 title="Tether wire messages (msgpack)")
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", **defs}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from tether_bus.config import ZenohOptions, add_zenoh_arguments
@@ -31,12 +32,17 @@ def add_host_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _serve(args: argparse.Namespace, ids: list[str], host: str | None = None) -> int:
     from tether_agent.host import run_host
+    from tether_agent.registry import load_checked
     from tether_bus.process import service_setup
-    from tether_schemas.loading import load_scenario
+    from tether_core.errors import ScenarioError, TetherError
 
     service_setup()
-    scenario = load_scenario(args.scenario)
-    run_host(scenario, args.run, ids, ZenohOptions.from_args(args), host=host)
+    try:
+        scenario, _ = load_checked(args.scenario)
+        run_host(scenario, args.run, ids, ZenohOptions.from_args(args), host=host)
+    except TetherError as exc:  # a bad scenario, or a controller that cannot be built
+        print(f"tether agent {' '.join(ids[:3])}: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, ScenarioError) else 1
     return 0
 
 

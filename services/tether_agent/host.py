@@ -15,13 +15,15 @@ import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from tether_agent.registry import make_batch_controller, make_controllers
+import numpy as np
+
+from tether_agent.team import Team
 from tether_bus import keys
-from tether_bus.agentwire import command_message, reading_of
+from tether_bus.agentwire import command_message, no_command_message, reading_of
 from tether_bus.codec import WireError, decode, pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import batch_from, host_command_message
-from tether_core.controllers import Controller
+from tether_core.controllers import Command
 from tether_schemas.wire import EventMsg, HostSensorMsg
 
 if TYPE_CHECKING:
@@ -33,11 +35,12 @@ _POLL_S = 0.2
 
 
 class HostedAgent:
-    """One agent: its controller and its command publisher."""
+    """One agent: its controller (in its team) and its command publisher."""
 
-    def __init__(self, ident: str, controller: Controller, publisher: Any) -> None:
+    def __init__(self, ident: str, index: int, team: Team, publisher: Any) -> None:
         self.ident = ident
-        self.controller = controller
+        self.index = index
+        self.team = team
         self.publisher = publisher
         self.last_tick = -1
 
@@ -52,14 +55,17 @@ class HostedAgent:
             # overwrite the controller's memory of the previous tick.
             return
         self.last_tick = reading.tick
-        self.publisher.put(pack(command_message(self.controller.step(reading))))
+        got = self.team.answer_one(self.index, reading)
+        if isinstance(got, Command):
+            self.publisher.put(pack(command_message(got)))
+        else:  # say so: the world applies the miss policy now, not at the deadline
+            self.publisher.put(pack(no_command_message(reading.tick, *got)))
 
 
 class BatchedHost:
     """``--wire per-host``: all of a host's agents' readings in one message, one answer.
 
-    The batch controller works row by row, each agent on its own reading (and,
-    for rendezvous, with its own controller's state).
+    Each agent's controller works on its own rows of the batch (tether_agent.team).
     """
 
     def __init__(self, scenario: Scenario, agent_ids: list[str], publisher: Any) -> None:
@@ -67,8 +73,7 @@ class BatchedHost:
         self.agents = sorted(index[a] for a in agent_ids)
         self.mine = set(self.agents)
         self.n_agents = len(index)
-        controllers = make_controllers(scenario, [scenario.agent_ids[k] for k in self.agents])
-        self.controller = make_batch_controller(scenario, self.agents, controllers)
+        self.team = Team(scenario, self.agents)
         self.publisher = publisher
         self.last_tick = -1
 
@@ -82,8 +87,17 @@ class BatchedHost:
         if batch.tick <= self.last_tick:
             return  # a replay (see HostedAgent.on_sensor)
         self.last_tick = batch.tick
-        control, phi = self.controller.step(batch)
-        self.publisher.put(pack(host_command_message(batch.tick, batch.agents, control, phi)))
+        replies = self.team.answer(batch)
+        failed = [(k, why, error) for k, (why, error) in sorted(replies.failed.items())]
+        if isinstance(replies.commands, tuple):
+            agents, (control, phi) = batch.agents, replies.commands
+        else:
+            rows = sorted(replies.commands)
+            agents = np.array(rows, dtype=np.intp)
+            control = np.array([replies.commands[k].control for k in rows],
+                               dtype=np.float64).reshape(-1, 2)
+            phi = np.array([replies.commands[k].phi for k in rows], dtype=np.float64)
+        self.publisher.put(pack(host_command_message(batch.tick, agents, control, phi, failed)))
 
 
 def run_host(
@@ -118,10 +132,11 @@ def run_host(
             subscribers = [session.declare_subscriber(keys.host_sensor(run_id, host),
                                                       batched.on_sensor)]
         else:
-            agents = [
-                HostedAgent(a, c, fast_publisher(session, keys.command(run_id, a)))
-                for a, c in zip(agent_ids, make_controllers(scenario, agent_ids), strict=True)
-            ]
+            index = {a: k for k, a in enumerate(scenario.agent_ids)}
+            team = Team(scenario, sorted(index[a] for a in agent_ids))
+            agents = [HostedAgent(a, index[a], team,
+                                  fast_publisher(session, keys.command(run_id, a)))
+                      for a in agent_ids]
             subscribers = [session.declare_subscriber(keys.sensor(run_id, agent.ident),
                                                       agent.on_sensor) for agent in agents]
         events = session.declare_subscriber(keys.events(run_id), on_event)

@@ -1,109 +1,157 @@
-"""The scenario's controllers: which law each agent runs, with the parameters it knows.
+"""Which controller each agent of a scenario runs: the registry of installed controllers
+(the entry-point group ``tether.controllers``) and the scenario's choices, checked.
 
-This is where a scenario meets the mathematics: tether_core's laws know no
-scenario, only their own parameters, and this module reads the scenario's
-task section to build them, one controller per agent (and one batch
-controller per agent host).
+``task.controller: {use, params}`` sets every agent's law, ``agents[i].controller``
+one agent's; without either an agent runs its task's paper law (``formation``
+or ``rendezvous``, registered like anyone's). ``use`` is a registered name or
+an import path ``package.module:ClassName``. Everything is checked before a run
+starts, each problem with its path: the class must import and be a
+``tether.Controller``, the params must validate against its ``Params``, and it
+must be made for the agent's dynamics (and task, if it names one).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+import importlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from tether_core.controllers import (
-    BatchController,
-    Controller,
-    EachAgent,
-    FormationBatchController,
-    FormationController,
-    RendezvousController,
-)
-from tether_core.formation import FormationParams
-from tether_core.formation_batch import FormationBatch
-from tether_core.rendezvous import RendezvousParams
+from pydantic import BaseModel, ValidationError
+
+from tether_agent.api import Controller
+from tether_core.errors import Problem, ScenarioInvalid
 
 if TYPE_CHECKING:
-    from tether_schemas.scenario import Scenario
+    from tether_schemas.scenario import ControllerSpec, Scenario
+
+GROUP = "tether.controllers"
+PAPER_LAW = {"formation": "formation", "rendezvous": "rendezvous"}
 
 
-def formation_params(scenario: Scenario, agent_id: str) -> FormationParams:
-    """Agent ``agent_id``'s offsets c_ij = shape[i] - shape[j] over its desired edges."""
-    return all_formation_params(scenario, [agent_id])[0]
+@dataclass(frozen=True)
+class Choice:
+    """One agent's controller: the class, its validated params, and where it was chosen."""
+
+    use: str
+    cls: type[Controller]
+    params: BaseModel
+    path: str  # "task.controller", "agents[3].controller", or "task" (the paper's law)
 
 
-def all_formation_params(scenario: Scenario, agent_ids: Sequence[str]) -> list[FormationParams]:
-    """:func:`formation_params` of several agents, with one pass over the edges."""
+def installed() -> dict[str, str]:
+    """Registered name -> "module:Class", of every installed controller."""
+    return {ep.name: ep.value for ep in entry_points(group=GROUP)}
+
+
+def load_class(use: str) -> type[Controller]:
+    """The class a ``use`` names; LookupError with a sentence saying why not."""
+    names = installed()
+    target = names.get(use, use)
+    if ":" not in target:
+        known = ", ".join(sorted(names)) or "none"
+        raise LookupError(f"{use!r} is not an installed controller (installed: {known}) "
+                          "nor an import path package.module:ClassName")
+    module_name, _, attr = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # users' modules may raise anything on import
+        raise LookupError(f"cannot import {module_name!r} for {use!r}: "
+                          f"{type(exc).__name__}: {exc}") from None
+    cls = getattr(module, attr, None)
+    if cls is None:
+        raise LookupError(f"module {module_name!r} has no {attr!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise LookupError(f"{target} is not a subclass of tether.Controller")
+    return cls
+
+
+def load_checked(path: str | Path) -> tuple[Scenario, list[Choice]]:
+    """A scenario file as `tether run` takes it: loaded, checked and resolved, and every
+    agent's controller found, with its params validated (ScenarioError otherwise)."""
+    from tether_schemas.loading import load_scenario
+
+    scenario = load_scenario(path)
+    return scenario, choices(scenario, str(path))
+
+
+def choices(scenario: Scenario, source: str = "") -> list[Choice]:
+    """Every agent's controller in agent order; ScenarioInvalid naming every problem."""
+    problems: list[Problem] = []
+    out: list[Choice] = []
+    cache: dict[tuple[str, str], Choice | None] = {}
+    for i, (spec, path) in enumerate(_specs(scenario, problems)):
+        if spec is None:
+            continue
+        key = (path, spec.model_dump_json())
+        if key not in cache:
+            cache[key] = _choose(spec, path, problems)
+        choice = cache[key]
+        if choice is None:
+            continue
+        _check_fits(scenario, i, choice, problems)
+        out.append(choice)
+    if problems:
+        raise ScenarioInvalid(_unique(problems), source)
+    return out
+
+
+def _specs(scenario: Scenario,
+           problems: list[Problem]) -> Iterator[tuple[ControllerSpec | None, str]]:
+    from tether_schemas.scenario import ControllerSpec
+
     task = scenario.task
-    assert task.kind == "formation"
-    wanted = set(agent_ids)
-    near: dict[str, list[str]] = {a: [] for a in agent_ids}
-    for a, b in task.edges:
-        if a in wanted:
-            near[a].append(b)
-        if b in wanted:
-            near[b].append(a)
-    return [_formation_params(scenario, a, near[a]) for a in agent_ids]
+    default: ControllerSpec | None = task.controller
+    path = "task.controller"
+    if default is None and task.kind in PAPER_LAW:
+        default, path = ControllerSpec(use=PAPER_LAW[task.kind]), "task"
+    for i, agent in enumerate(scenario.agents):
+        if agent.controller is not None:
+            yield agent.controller, f"agents[{i}].controller"
+        elif default is not None:
+            yield default, path
+        else:
+            problems.append(Problem("task.controller", (
+                f"required for kind {task.kind} (there is no built-in law) unless every agent "
+                f"names its own; installed: {', '.join(sorted(installed()))}")))
+            yield None, path
 
 
-def _formation_params(scenario: Scenario, agent_id: str, others: list[str]) -> FormationParams:
-    task = scenario.task
-    assert task.kind == "formation"
-    me = task.shape[agent_id]
-    offsets: dict[str, tuple[float, float]] = {}
-    for other in others:
-        there = task.shape[other]
-        offsets[other] = (me[0] - there[0], me[1] - there[1])
-    return FormationParams(
-        offsets=offsets,
-        alpha=task.alpha,
-        gain=task.gain,
-        collision_buffer=task.collision_buffer,
-        connectivity_buffer=task.connectivity_buffer,
-        sensing_radius=scenario.world.sensing_radius,
-    )
+def _choose(spec: ControllerSpec, path: str, problems: list[Problem]) -> Choice | None:
+    where = path if path != "task" else "task.kind"
+    try:
+        cls = load_class(spec.use)
+    except LookupError as exc:
+        problems.append(Problem(f"{where}.use" if path != "task" else where, str(exc)))
+        return None
+    try:
+        params = cls.Params.model_validate(spec.params)
+    except ValidationError as exc:
+        for err in exc.errors():
+            loc = ".".join(str(p) for p in err["loc"])
+            problems.append(Problem(f"{path}.params" + (f".{loc}" if loc else ""),
+                                    f"{err['msg']} (for {spec.use})"))
+        return None
+    return Choice(spec.use, cls, params, path)
 
 
-def rendezvous_params(scenario: Scenario, agent_id: str) -> RendezvousParams:
-    """Robot ``agent_id``'s constants; only informed robots are told the goal."""
-    task = scenario.task
-    assert task.kind == "rendezvous"
-    informed = agent_id in task.informed
-    return RendezvousParams(
-        informed=informed,
-        goal=(task.goal[0], task.goal[1]) if informed else (0.0, 0.0),
-        goal_heading=task.goal_heading if informed else 0.0,
-        alpha=task.alpha,
-        epsilon=task.epsilon,
-        gain_linear=task.gain_linear,
-        gain_angular=task.gain_angular,
-        collision_buffer=task.collision_buffer,
-        connectivity_buffer=task.connectivity_buffer,
-        sensing_radius=scenario.world.sensing_radius,
-        heading_mode=task.heading_mode,
-    )
+def _check_fits(scenario: Scenario, i: int, choice: Choice, problems: list[Problem]) -> None:
+    agent = scenario.agents[i]
+    cls = choice.cls
+    where = f"{choice.path}.use" if choice.path != "task" else "task.kind"
+    if agent.dynamics not in cls.dynamics:
+        problems.append(Problem(f"agents[{i}].dynamics", (
+            f"{choice.use} is for {' or '.join(cls.dynamics)} agents, and {agent.id} is a "
+            f"{agent.dynamics}")))
+    tasks: Any = getattr(cls, "tasks", None)
+    if tasks is not None and scenario.task.kind not in tasks:
+        problems.append(Problem(where, (
+            f"{choice.use} needs a {' or '.join(tasks)} task, and this one is "
+            f"{scenario.task.kind}")))
 
 
-def make_controller(scenario: Scenario, agent_id: str) -> Controller:
-    """The controller agent ``agent_id`` runs for ``scenario``'s task."""
-    return make_controllers(scenario, [agent_id])[0]
-
-
-def make_controllers(scenario: Scenario, agent_ids: Sequence[str]) -> list[Controller]:
-    """:func:`make_controller` for several agents (one pass over the formation's edges)."""
-    if scenario.task.kind == "formation":
-        return [FormationController(p) for p in all_formation_params(scenario, agent_ids)]
-    return [RendezvousController(rendezvous_params(scenario, a)) for a in agent_ids]
-
-
-def make_batch_controller(scenario: Scenario, agents: Sequence[int],
-                          controllers: Sequence[Controller]) -> BatchController:
-    """The batch controller of the agents ``agents`` (scenario indices), whose own
-    controllers are ``controllers`` (rendezvous keeps its state in them)."""
-    if scenario.task.kind == "formation":
-        index = {a: k for k, a in enumerate(scenario.agent_ids)}
-        params = [c.params for c in controllers if isinstance(c, FormationController)]
-        return FormationBatchController(FormationBatch.build(params, agents, index),
-                                        EachAgent(scenario.agent_ids,
-                                                  dict(zip(agents, controllers, strict=True))))
-    return EachAgent(scenario.agent_ids, dict(zip(agents, controllers, strict=True)))
+def _unique(problems: list[Problem]) -> list[Problem]:
+    """One line per problem, however many agents share it."""
+    return list(dict.fromkeys(problems))

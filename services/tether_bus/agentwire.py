@@ -24,7 +24,7 @@ from typing import Any
 from tether_bus.codec import decode, pack, unpack
 from tether_core.controllers import Command
 from tether_core.reading import BatchReading, SensorReading
-from tether_schemas.wire import MAX_TICK, CommandMsg, SensorMsg, same_lengths
+from tether_schemas.wire import MAX_TICK, AnswerMsg, CommandMsg, SensorMsg, same_lengths
 
 _SENSOR_KEYS = frozenset(SensorMsg.model_fields)
 _COMMAND_KEYS = frozenset(CommandMsg.model_fields)
@@ -102,12 +102,38 @@ def command_from(msg: CommandMsg) -> Command:
 
 def command_of(payload: bytes) -> Command:
     """``command_from(decode(payload, CommandMsg))``, faster for well-formed messages."""
-    d = unpack(payload)
+    command = _fast_command(unpack(payload))
+    return command if command is not None else command_from(decode(payload, CommandMsg))
+
+
+def no_command_message(tick: int, reason: str, error: str) -> dict[str, Any]:
+    """An agent's answer without a command: its controller raised (``controller_error``)
+    or answered something that is not a command (``invalid_command``)."""
+    return {"kind": "no_command", "tick": tick, "reason": reason, "error": error[:500]}
+
+
+# A tick's answer without a command: (tick, reason, error).
+NoCommand = tuple[int, str, str]
+
+
+def answer_of(payload: bytes) -> Command | NoCommand:
+    """What an agent put on its command key: a command (fast, as :func:`command_of`), or
+    why it has none; a WireError for anything else."""
+    command = _fast_command(unpack(payload))
+    if command is not None:
+        return command
+    msg = decode(payload, AnswerMsg).root
+    if isinstance(msg, CommandMsg):
+        return command_from(msg)
+    return msg.tick, msg.reason, msg.error
+
+
+def _fast_command(d: Any) -> Command | None:
     if (type(d) is dict and d.keys() == _COMMAND_KEYS and d["kind"] == "command"
             and _tick(d["tick"]) and _pair(d["control"]) and _number(d["phi"])):
         control = d["control"]
         return Command(d["tick"], (control[0], control[1]), d["phi"])
-    return command_from(decode(payload, CommandMsg))
+    return None
 
 
 # -- the plain shape checks --------------------------------------------------------------

@@ -10,6 +10,7 @@ of the world's arrays, so nothing is rounded.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -71,10 +72,13 @@ def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
     )
 
 
-def host_command_message(tick: int, agents: np.ndarray, control: np.ndarray,
-                         phi: np.ndarray) -> dict[str, Any]:
+def host_command_message(tick: int, agents: np.ndarray, control: np.ndarray, phi: np.ndarray,
+                         failed: Sequence[tuple[int, str, str]] = ()) -> dict[str, Any]:
+    """The host's commands; ``failed``: (agent index, reason, error) of its agents that
+    answered without one (as agentwire's ``no_command``)."""
     return {"kind": "host_command", "tick": tick, "agents": _bytes(agents, _I8),
-            "control": _bytes(control, _F8), "phi": _bytes(phi, _F8)}
+            "control": _bytes(control, _F8), "phi": _bytes(phi, _F8),
+            "failed": [{"agent": k, "reason": r, "error": e[:500]} for k, r, e in failed]}
 
 
 def commands_from(msg: HostCommandMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -68,6 +68,12 @@ def control(run: str) -> str:
     return f"{run_prefix(run)}/world/control"
 
 
+def ctl(run: str) -> str:
+    """world queryable: an operator's pause, resume, step, rate, status and stop (`tether
+    ctl`), each acknowledged by a reply."""
+    return f"{run_prefix(run)}/world/ctl"
+
+
 def alive(run: str, role: str, ident: str) -> str:
     """A liveliness token: ``alive/{role}/{id}``."""
     if role not in ROLES:

@@ -13,7 +13,9 @@ own user and only the keys its role needs (all built with :mod:`tether_bus.keys`
   events, watch liveliness, serve the history queryable;
 - the recorder: subscribe state and events, watch liveliness, query the history;
 - the orchestrator: put control and events, subscribe state and events, watch
-  liveliness.
+  liveliness;
+- the operator (`tether ctl` with ``DIR/secrets/operator.json5``): query the
+  world's ``world/ctl``; nobody else may.
 
 Zenoh 1.10 checks each message twice at the router: on *ingress* from the
 sender's link and on *egress* towards each receiver, matching a rule's key
@@ -38,7 +40,7 @@ from typing import Any, Literal
 
 from tether_bus import keys
 
-Role = Literal["world", "recorder", "orchestrator", "agent"]
+Role = Literal["world", "recorder", "orchestrator", "agent", "operator"]
 ROUTER_USER = "router"
 # Clients start alongside the router; they retry this often until it listens.
 RETRY_MS = {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 2}
@@ -80,11 +82,13 @@ def grants(run: str, member: Member) -> Grants:
         return Grants(put=(*sensors, state, events), listeners=(*sensors, state, events),
                       subscribe=(*commands, control, events), tokens=(keys.alive(run, "world",
                                                                                 "world"),),
-                      watch=alive, serve=history)
+                      watch=alive, serve=(*history, keys.ctl(run)))
     if member.role == "recorder":
         return Grants(subscribe=(state, events),
                       tokens=(keys.alive(run, "recorder", "recorder"),),
                       watch=alive, query=history)
+    if member.role == "operator":
+        return Grants(query=(keys.ctl(run),))
     if member.role == "orchestrator":
         return Grants(put=(control, events), listeners=(control, events),
                       subscribe=(state, events), watch=alive)

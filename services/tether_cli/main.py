@@ -47,13 +47,13 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
 
 
 def _validate(args: argparse.Namespace) -> int:
+    from tether_agent.registry import load_checked
     from tether_core.errors import ScenarioError, TetherError
-    from tether_schemas import load_scenario
 
     status = EXIT_OK
     for name in args.files:
         try:
-            s = load_scenario(name)
+            s, chosen = load_checked(name)
         except ScenarioError as e:
             for line in e.lines():
                 print(line, file=sys.stderr)
@@ -62,20 +62,28 @@ def _validate(args: argparse.Namespace) -> int:
             print(f"{name}: {e}", file=sys.stderr)
             status = EXIT_BAD_INPUT
         else:
+            laws = ", ".join(dict.fromkeys(c.use for c in chosen))
             print(f"{name}: ok ({len(s.agents)} agents, {s.time.ticks} ticks, "
-                  f"task {s.task.kind})")
+                  f"task {s.task.kind}, controllers {laws})")
     return status
 
 
 # -- schema -----------------------------------------------------------------------------
 
 
+def _configure_schema(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--wire", action="store_true",
+                   help="the JSON Schema of every message on the bus instead (msgpack on the "
+                        "wire; docs/agents.md)")
+
+
 def _schema(args: argparse.Namespace) -> int:
     import json
 
     from tether_schemas import scenario_json_schema
+    from tether_schemas.wire import wire_json_schema
 
-    print(json.dumps(scenario_json_schema(), indent=2))
+    print(json.dumps(wire_json_schema() if args.wire else scenario_json_schema(), indent=2))
     return EXIT_OK
 
 
@@ -88,7 +96,8 @@ COMMANDS: dict[str, Command] = {
         _configure_validate,
         _validate,
     ),
-    "schema": Command("print the JSON Schema of scenario files", lambda p: None, _schema),
+    "schema": Command("print the JSON Schema of scenario files (--wire: of the bus's "
+                      "messages)", _configure_schema, _schema),
 }
 
 MODULE_COMMANDS: dict[str, ModuleCommand] = {
@@ -96,10 +105,23 @@ MODULE_COMMANDS: dict[str, ModuleCommand] = {
                          "tether_orchestrator.run_cli"),
     "sweep": ModuleCommand("run a scenario in process for many placement seeds; success rate",
                            "tether_orchestrator.sweep"),
+    "campaign": ModuleCommand("run a scenario over a parameter grid x placement seeds on Dask "
+                              "(a local cluster or --scheduler); results.parquet, summary.md",
+                              "tether_campaign.cli"),
+    "controllers": ModuleCommand("list the installed controllers and their parameters",
+                                 "tether_agent.catalog"),
+    "new-controller": ModuleCommand("write a new controller package to start from: "
+                                    "DIR/NAME/ with its entry point, law, scenario and tests",
+                                    "tether_agent.template"),
+    "ctl": ModuleCommand("operate a distributed run: pause, resume, step N, rate, status, stop",
+                         "tether_orchestrator.ctl"),
     "router": ModuleCommand("a Zenoh router for runs across machines; logs who connects",
                             "tether_router.cli"),
     "finish": ModuleCommand("write the run directory of a crashed run from its tick log",
                             "tether_world.recover"),
+    "replay": ModuleCommand("feed what an agent's sensor read in a recorded run to its "
+                            "controller (or --use another) and compare the commands, bit "
+                            "for bit", "tether_orchestrator.replay"),
     "world": ModuleCommand("the world service of one run (started by tether run)",
                            "tether_world.cli"),
     "agent": ModuleCommand("one agent process (started by tether run)", "tether_agent.cli",
@@ -114,6 +136,8 @@ MODULE_COMMANDS: dict[str, ModuleCommand] = {
                           "tether_figures.cli", "add_plot_arguments", "plot_main"),
     "field": ModuleCommand("render an agent's potential field phi_i as a PNG and into Rerun",
                            "tether_figures.cli", "add_field_arguments", "field_main"),
+    "export": ModuleCommand("write a finished run as Parquet (pandas, polars) or MCAP "
+                            "(Foxglove)", "tether_export.cli"),
 }
 
 

@@ -5,6 +5,7 @@ TetherError
 │   ├── ScenarioInvalid  the file parsed but broke the schema or a cross-field rule
 │   └── PlacementError   random placement could not find a feasible start
 └── SimulationError      something went wrong while a run was going
+    └── ControllerError  a controller (users' code) failed to build
 """
 
 from __future__ import annotations
@@ -53,3 +54,8 @@ class PlacementError(ScenarioError):
 
 class SimulationError(TetherError):
     """A run failed after it started."""
+
+
+class ControllerError(SimulationError):
+    """An agent's controller could not be built (its constructor raised): the run stops
+    before tick 0, naming the agent."""

@@ -114,15 +114,18 @@ class TaskError:
     goal_heading: float = 0.0
 
     def error(self, pose: FloatArray) -> float:
-        """Formation: sum of squared edge errors; rendezvous: max distance to the goal."""
+        """Formation: sum of squared edge errors; rendezvous: max distance to the goal;
+        free (no goal): NaN."""
+        if self.kind == "free":
+            return float("nan")
         if self.kind == "formation":
             e = pose[self.edges[:, 0], :2] - pose[self.edges[:, 1], :2] - self.offsets
             return float((e * e).sum())
         return float(norms(pose[:, :2] - self.goal).max())
 
     def heading_errors(self, pose: FloatArray) -> FloatArray:
-        """Per agent wrap(theta_i - theta*) (rendezvous); zeros for formation."""
-        if self.kind == "formation":
+        """Per agent wrap(theta_i - theta*) (rendezvous); zeros for the others."""
+        if self.kind != "rendezvous":
             return np.zeros(len(pose))
         return wrap_angles(pose[:, 2] - self.goal_heading)
 
@@ -189,11 +192,11 @@ def summarize(
         "min_pair_distance": _finite(float(series["min_pair_distance"].min())),
         "min_obstacle_distance": _finite(float(series["min_obstacle_distance"].min())),
         "min_boundary_distance": float(series["min_boundary_distance"].min()),
-        "final_error": final_error,
-        "tolerance": tolerance,
-        "converged": final_error < tolerance,
-        "convergence_time": convergence_time(t, series["error"], tolerance),
     }
+    if kind != "free":  # a free task has no goal: no error or convergence to invent
+        out.update(final_error=final_error, tolerance=tolerance,
+                   converged=final_error < tolerance,
+                   convergence_time=convergence_time(t, series["error"], tolerance))
     if kind == "rendezvous":
         out["final_heading_error"] = float(np.abs(final_heading_errors).max())
         out["final_heading_errors"] = [float(x) for x in final_heading_errors]

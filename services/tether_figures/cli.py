@@ -77,6 +77,9 @@ def field_main(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
     except (ValueError, TetherError) as exc:
         return _fail("field", str(exc))
+    if scenario.task.kind not in ("formation", "rendezvous"):
+        return _fail("field", f"{args.scenario}: task.kind {scenario.task.kind}: the field is the "
+                              "paper's navigation function, of formation and rendezvous tasks")
     if args.agent not in scenario.agent_ids:
         return _fail("field", f"--agent {args.agent}: not an agent of {scenario.name} "
                               f"(agents: {', '.join(scenario.agent_ids[:10])}"

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tether_agent.registry import formation_params, rendezvous_params
+from tether_agent.laws import formation_params, rendezvous_params
+from tether_agent.team import agent_info
 from tether_core.formation import formation_phi
 from tether_core.reading import SensorReading
 from tether_core.rendezvous import consensus_phi, dipolar_phi
@@ -111,10 +112,11 @@ def compute_field(scenario: Scenario, agent_id: str, pose: np.ndarray, tick: int
 
 
 def _law(scenario: Scenario, scene: Scene, agent_id: str, i: int) -> tuple[str, Any]:
+    info = agent_info(scenario, i)
     if scene.kind == "formation":
-        fp = formation_params(scenario, agent_id)
+        fp = formation_params(info)
         return "formation", lambda reading: formation_phi(reading, fp)
-    rp = rendezvous_params(scenario, agent_id)
+    rp = rendezvous_params(info)
     if scene.informed[i]:
         return "dipolar", lambda reading: dipolar_phi(reading, rp)
     return "consensus", lambda reading: consensus_phi(reading, rp)

@@ -1,6 +1,7 @@
 """`tether plot DIR`: the paper's figures of a finished run, from the world's data.
 
-initial.png and final.png (configuration with graph and obstacles), error.png,
+initial.png and final.png (configuration with graph and obstacles), error.png (not for a
+free task: it has no goal),
 fiedler.png, distances.png, trajectories.png (heading arrows at start and end).
 Everything plotted comes from trajectory.npz and metrics.npz (the Fiedler value
 and minimum distances as the world measured them); per-edge and per-robot
@@ -72,6 +73,8 @@ def plot_run(run_dir: Path, out: Path | None = None, dpi: int = 150) -> list[Pat
     limits = _limits(run)
     written = []
     for name in FIGURES:
+        if name == "error" and run.scene.kind == "free":
+            continue  # a free task has no goal to be away from
         fig = _figure(square=name in ("initial", "final", "trajectories"))
         if name == "error":
             error(fig, run)

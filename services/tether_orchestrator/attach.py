@@ -163,7 +163,7 @@ class Attached:
             if not self.first_state and time.monotonic() > first_state_by:
                 return NO_FIRST_STATE
             if progress is not None:
-                progress(watch.tick, ticks)
+                progress(watch.tick, ticks, "paused" if watch.paused else "")
             if WORLD in watch.gone:
                 self._wait_stop(2.0)  # run_stop is sent before the token goes; let it land
                 return ""
@@ -179,7 +179,7 @@ class Attached:
             watch.changed.clear()
             watch.changed.wait(0.2)
         if progress is not None:
-            progress(watch.tick, ticks)
+            progress(watch.tick, ticks, "")
         return ""
 
     def _wait_stop(self, timeout: float) -> None:

@@ -5,7 +5,9 @@
    (listening on the port), then the agents (connecting to it; one per process,
    or hosts of ``agents_per_process``).
 3. Wait for every liveliness token until the start-up deadline; name the ones
-   that never came.
+   that never came. Outside agents (``external``: agents this run does not start, such
+   as robots or programs in other languages, docs/agents.md) are waited for like the
+   others, after the orchestrator has said what they need (:func:`outside_agent_notes`).
 4. Tell the world to start; follow its state for progress and its events for the
    end of the run (see :meth:`Watch.over`).
 5. On the last tick, Ctrl-C or the death of the world or an agent: make the world
@@ -19,11 +21,16 @@ restarts it, and it catches up from the world's history.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import os
+import re
 import secrets
+import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 from tether_bus import keys
 from tether_bus.codec import WireError, decode, pack, tick_of_state
 from tether_bus.config import ZenohOptions, open_session
-from tether_core.errors import SimulationError
+from tether_core.errors import SimulationError, TetherError
 from tether_orchestrator.secure import ORCHESTRATOR, SecureBus
 from tether_orchestrator.starters import (
     RECORDER,
@@ -44,6 +51,7 @@ from tether_orchestrator.starters import (
     tether_command,
 )
 from tether_orchestrator.supervisor import Supervisor
+from tether_schemas.faults import KillAgent, StallAgent
 from tether_schemas.wire import EventMsg
 from tether_world.rundir import RunDirectory
 from tether_world.service import host_groups
@@ -54,7 +62,8 @@ if TYPE_CHECKING:
     from tether_recorder.options import ViewerOptions
     from tether_schemas.scenario import Scenario
 
-Progress = Callable[[int, int], None]
+# progress(tick, ticks, note): note is "paused" while an operator holds the clock.
+Progress = Callable[[int, int, str], None]
 Say = Callable[[str], None]
 # After the world has finished: how long the recorder may take to log the rest.
 RECORDER_GRACE = 60.0
@@ -63,6 +72,80 @@ RECORDER_GRACE = 60.0
 def new_run_id(name: str) -> str:
     """Unique per run, safe in a key expression."""
     return f"{name.replace('.', '_')}-{secrets.token_hex(4)}"
+
+
+# A run id is one chunk of a key expression (every key is ``tether/{run}/...``): no '/',
+# and none of zenoh's wildcard or reserved characters ('*', '$', '#', '?', '@').
+RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,100}")
+
+
+def run_id_problem(run_id: str) -> str:
+    """Why ``run_id`` cannot be a run id, or ''."""
+    if RUN_ID.fullmatch(run_id):
+        return ""
+    return ("a run id is one key chunk of 1 to 100 letters, digits, '_', '-' and '.' "
+            f"(it is the second part of every key, tether/RUN/...); got {run_id!r}")
+
+
+class RunIdInUse(TetherError):
+    """Another run on this machine has this run id: the two would share every key."""
+
+
+@contextlib.contextmanager
+def claim_run_id(run_id: str, directory: Path | None = None) -> Iterator[None]:
+    """Hold ``run_id`` for this machine's user while the block runs; RunIdInUse if another
+    process holds it. Two runs with one id on one zenoh network would share every key
+    (each agent would get both worlds' readings); a default run is a network of its own
+    on loopback, but with -e/-c two runs may meet on one router, so a chosen id is
+    claimed either way. An flock on a file in the temporary directory: the kernel drops
+    it when its holder dies, so a crashed run leaves no stale claim (only a small file).
+    Runs on other machines, or of other users, are not seen (docs/agents.md)."""
+    where = directory or Path(tempfile.gettempdir()) / f"tether-run-ids-{os.getuid()}"
+    where.mkdir(mode=0o700, parents=True, exist_ok=True)
+    path = where / f"{run_id}.lock"
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 200).decode(errors="replace").strip()
+            os.close(fd)
+            raise RunIdInUse(
+                f"--run {run_id}: another run on this machine has this run id"
+                f"{f' (process {holder})' if holder else ''}; two runs with one id would "
+                "share every key. Choose another id, or wait for that run to end.") from None
+        try:  # the holder before us may have removed the file after we opened it
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(path)  # still locked: whoever opens it now sees it is gone, and retries
+        os.close(fd)
+
+
+def outside_problems(scenario: Scenario, external: Collection[str]) -> list[str]:
+    """Why these agents cannot be outside agents of ``scenario`` (one line each), or []."""
+    problems = []
+    unknown = [a for a in external if a not in scenario.agent_ids]
+    if unknown:
+        ids = scenario.agent_ids
+        listed = ", ".join(ids[:40]) + (f" and {len(ids) - 40} more" if len(ids) > 40 else "")
+        problems.append(f"--external: {', '.join(unknown)} not an agent of scenario "
+                        f"{scenario.name}; its agents are {listed}")
+    for k, fault in enumerate(scenario.faults):
+        if isinstance(fault, KillAgent | StallAgent) and fault.agent in external:
+            problems.append(
+                f"faults[{k}].agent: {fault.kind} of {fault.agent}, an outside agent "
+                "(--external): the orchestrator cannot signal a process it did not start")
+    return problems
 
 
 @dataclass
@@ -75,6 +158,7 @@ class Watch:
     tick: int = 0
     changed: threading.Event = field(default_factory=threading.Event)
     stop: dict[str, Any] | None = None  # the world's run_stop event, once it came
+    paused: bool = False  # an operator holds the clock (tether ctl)
 
     def on_token(self, sample: Any) -> None:
         import zenoh
@@ -98,11 +182,15 @@ class Watch:
         self.changed.set()
 
     def on_event(self, sample: Any) -> None:
-        """Of the events, only the world's run_stop matters here: the end of the run."""
+        """Of the events, the world's run_stop (the end of the run) and an operator's pause
+        and resume (for the progress bar) matter here."""
         try:
             event = decode(sample.payload.to_bytes(), EventMsg)
         except WireError:
             return
+        if event.kind in ("paused", "resumed", "stepped"):
+            self.paused = event.kind == "paused"
+            self.changed.set()
         if event.kind == "run_stop":
             self.stop = event.model_dump()
             self.changed.set()
@@ -138,6 +226,8 @@ def run_distributed(
     say: Say | None = None,
     secure: bool = False,
     wire: str = "per-agent",
+    run_id: str | None = None,
+    external: Collection[str] = (),
 ) -> RunOutcome:
     """Run ``scenario`` as services; the world writes ``run``'s data.
 
@@ -146,12 +236,23 @@ def run_distributed(
     unavailable). ``on_started`` sees the started processes (tests use it to
     kill one). ``secure``: every session is a client of a router started for the
     run, which authenticates it and enforces its access rules (tether_orchestrator.secure;
-    ``zenoh_options`` are then unused).
+    ``zenoh_options`` are then unused). ``run_id``: the run's id (default: the
+    scenario's name and 8 random hex digits). ``external``: agents not started here,
+    waited for like the others (outside agents, docs/agents.md); what they need to join
+    goes to ``say`` before the wait (not with ``secure`` or the per-host wire).
     """
-
+    problems = outside_problems(scenario, external)
+    if external and (secure or wire == "per-host"):
+        problems.append("outside agents need the per-agent wire and no --secure")
+    if run_id is not None and run_id_problem(run_id):
+        problems.append(run_id_problem(run_id))
+    if problems:
+        raise ValueError("; ".join(problems))
+    wanted = set(external)
+    external = [a for a in scenario.agent_ids if a in wanted]  # in scenario order
     run.write_scenario(scenario)
     run.close()  # from here on the world appends to events.jsonl
-    run_id = new_run_id(scenario.name)
+    run_id = run_id or new_run_id(scenario.name)
     scenario_file = str(run.path / "scenario.json")
     bus = SecureBus.for_run(run.path, run_id) if secure else None
     if bus is not None:
@@ -162,6 +263,7 @@ def run_distributed(
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         world_opts = zenoh_options.with_(listen=(endpoint,))
         child_opts = zenoh_options.with_(connect=(endpoint,))
+    outside = set(external)
     children = Children(run.path / "logs")
     watch = Watch(run_id)
     started = time.perf_counter()
@@ -171,7 +273,7 @@ def run_distributed(
         specs = service_specs(scenario, run_id, Path(scenario_file), run.path,
                               world_opts, child_opts, agents_per_process, recorder,
                               None if bus is None else bus.options,
-                              per_host_wire=wire == "per-host")
+                              per_host_wire=wire == "per-host", external=outside)
         if bus is not None:  # first: the others retry until it listens
             specs.insert(0, bus.router_spec(specs, startup_timeout))
         for spec in specs:
@@ -184,28 +286,63 @@ def run_distributed(
             on_started(children)
         if bus is not None:
             bus.wait_for_router(children.children[0], startup_timeout)
+        if external:  # before the wait: without this, nobody knows where to join
+            for line in outside_agent_notes(run_id, external, child_opts):
+                (say or _ignore)(line)
         with open_session(child_opts) as session:
             startup = _drive(session, scenario, run_id, watch, world, children,
-                             startup_timeout, progress, started, say or _ignore, specs)
+                             startup_timeout, progress, started, say or _ignore, specs,
+                             external)
         _await_recorder(children, recorder, watch, say or _ignore)
     finally:
         children.stop_all()
         if bus is not None:
             bus.remove()
-    outcome = _read_outcome(run.path, world, watch.tick, how_made(wire, specs, children))
+    outcome = _read_outcome(run.path, world, watch.tick,
+                            how_made(wire, specs, children, external))
     outcome.metrics["startup_s"] = startup
     outcome.metrics.setdefault("faults", {}).update(_process_fault_counts(run.path))
     _write_metrics(run.path, outcome.metrics)
     return outcome
 
 
-def how_made(wire: str, specs: list[ServiceSpec], children: Children) -> dict[str, Any]:
+def how_made(wire: str, specs: list[ServiceSpec], children: Children,
+             external: Collection[str] = ()) -> dict[str, Any]:
     """For metrics.json: how the run was made, so that a test can tell a distributed run
     from an in-process one. ``agent_processes``: those started at the start (agents or
     agent hosts); ``processes_started``: every process, router, recorder, world and
-    restarts included."""
-    return {"wire": wire, "agent_processes": sum(1 for s in specs if s.agents),
-            "processes_started": len(children.children)}
+    restarts included; ``external_agents`` (only if there were any): the outside agents,
+    in scenario order."""
+    made: dict[str, Any] = {"wire": wire, "agent_processes": sum(1 for s in specs if s.agents),
+                            "processes_started": len(children.children)}
+    if external:
+        made["external_agents"] = list(external)
+    return made
+
+
+def outside_agent_notes(run_id: str, external: Collection[str],
+                        options: ZenohOptions) -> list[str]:
+    """What an outside agent needs to join the run, one item a line (printed even with
+    -q: it is not progress). ``options``: those of the run's own agent processes."""
+    lines = [f"Outside agents: this run waits for {', '.join(external)} to join "
+             "(how to write one: docs/agents.md).",
+             f"run id: {run_id}"]
+    endpoints = list(options.connect)
+    if endpoints:
+        lines += [f"endpoint: {e}" for e in endpoints]
+    else:  # -c FILE without -e: the file says where the run's sessions connect
+        lines.append(f"endpoint: as in the zenoh configuration {options.config} "
+                     "(connect where it connects)")
+    if options.mode:
+        lines.append(f"zenoh mode of the run's agents: {options.mode}")
+    for a in external:
+        lines += [f"agent {a} sensor key (subscribe): {keys.sensor(run_id, a)}",
+                  f"agent {a} command key (publish): {keys.command(run_id, a)}",
+                  f"agent {a} liveliness token (declare last): "
+                  f"{keys.alive(run_id, 'agent', a)}"]
+    lines.append(f"events key (the run ends with the world's run_stop): "
+                 f"{keys.events(run_id)}")
+    return lines
 
 
 def _write_metrics(path: Path, metrics: dict[str, Any]) -> None:
@@ -219,10 +356,13 @@ def service_specs(
     recorder: ViewerOptions | None = None,
     options_of: Callable[[str], ZenohOptions] | None = None,
     per_host_wire: bool = False,
+    external: Collection[str] = (),
 ) -> list[ServiceSpec]:
     """The recorder (if any) first, so that it is subscribed before state 0 exists; then
     the world; then the agent processes (one agent each, or hosts). ``options_of``: each
-    process's own options by its name, instead of ``child_opts`` (``--secure``)."""
+    process's own options by its name, instead of ``child_opts`` (``--secure``).
+    ``external``: agents started elsewhere (outside agents): the others are grouped into
+    processes as if those were not in the scenario (per-agent wire only)."""
     specs = []
     if recorder is not None:
         rec_opts = child_opts if options_of is None else options_of(RECORDER)
@@ -242,7 +382,8 @@ def service_specs(
     ))
     # The world names the hosts of the per-host wire by the same rule (host_groups).
     hosts = [h for h, _, _ in host_groups(scenario.agent_ids, per_process)]
-    for g, ids in enumerate(agent_groups(scenario.agent_ids, per_process)):
+    started_here = tuple(a for a in scenario.agent_ids if a not in external)
+    for g, ids in enumerate(agent_groups(started_here, per_process)):
         name = f"agent-{ids[0]}" if len(ids) == 1 else f"host-{ids[0]}-{ids[-1]}"
         which = ["agent", "--id", ids[0]] if len(ids) == 1 else ["agents", "--ids", *ids]
         host = hosts[g] if per_host_wire else None
@@ -292,7 +433,8 @@ def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOpt
 
 def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: Child,
            children: Children, startup_timeout: float, progress: Progress | None,
-           started: float, say: Say, specs: list[ServiceSpec]) -> float:
+           started: float, say: Say, specs: list[ServiceSpec],
+           external: Collection[str] = ()) -> float:
     """Wait for every token, start the clock, follow the run; the start-up time in s."""
     control = session.declare_publisher(keys.control(run_id))
     events = session.declare_publisher(keys.events(run_id))
@@ -307,7 +449,8 @@ def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: C
             expected = {"world/world"} | expected_tokens(scenario, specs)
             if children.current(RECORDER) is not None:
                 expected.add("recorder/recorder")
-            await_tokens(watch, expected, children, startup_timeout, say)
+            await_tokens(watch, expected, children, startup_timeout, say,
+                         outside={f"agent/{a}" for a in external})
             startup = time.perf_counter() - started
             control.put(pack({"kind": "start", "reason": ""}))
             reason = _follow(watch, world, supervisor, scenario.time.ticks, progress)
@@ -331,7 +474,10 @@ def expected_tokens(scenario: Scenario, specs: list[ServiceSpec]) -> set[str]:
 
 
 def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float,
-                  say: Say | None = None) -> None:
+                  say: Say | None = None, outside: Collection[str] = ()) -> None:
+    """Until every ``role/id`` of ``expected`` is alive; SimulationError naming the missing
+    ones at ``timeout``, or at once if a child died. ``outside``: the tokens of outside
+    agents, which nobody here starts: named apart ("outside agent(s) ... never joined")."""
     end = time.monotonic() + timeout
     while not expected <= watch.alive:
         dead = children.dead()
@@ -345,14 +491,30 @@ def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: 
             raise SimulationError(dead[0].death_message("before the run started"))
         left = end - time.monotonic()
         if left <= 0:
-            missing = sorted(expected - watch.alive)
-            names = ", ".join(m.split("/", 1)[1] for m in missing[:20])
-            more = f" and {len(missing) - 20} more" if len(missing) > 20 else ""
-            raise SimulationError(
-                f"{len(missing)} service(s) never came alive within {timeout:g} s: {names}{more}."
-            )
+            raise SimulationError(_never_came(expected - watch.alive, set(outside), timeout,
+                                              watch.run_id))
         watch.changed.clear()
         watch.changed.wait(min(left, 0.2))
+
+
+def _never_came(missing: set[str], outside: set[str], timeout: float, run_id: str) -> str:
+    """The start-up timeout's message: the outside agents that never joined, then the
+    services of the run that never came alive (at most 20 names each)."""
+
+    def names(tokens: list[str]) -> str:
+        listed = ", ".join(m.split("/", 1)[1] for m in tokens[:20])
+        return listed + (f" and {len(tokens) - 20} more" if len(tokens) > 20 else "")
+
+    theirs, ours = sorted(missing & outside), sorted(missing - outside)
+    parts = []
+    if theirs:
+        parts.append(f"outside agent(s) {names(theirs)} never joined within {timeout:g} s "
+                     f"(run id {run_id}; what they need was printed before the wait, "
+                     "docs/agents.md).")
+    if ours:
+        parts.append(f"{len(ours)} service(s) never came alive within {timeout:g} s: "
+                     f"{names(ours)}.")
+    return " ".join(parts)
 
 
 def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
@@ -362,7 +524,7 @@ def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
     agents' exits are the end of the run, not deaths."""
     while world.exited() is None:
         if progress is not None:
-            progress(watch.tick, ticks)
+            progress(watch.tick, ticks, "paused" if watch.paused else "")
         reason = supervisor.poll(watch.tick, over=watch.over(ticks))
         if reason:
             return reason
@@ -371,7 +533,7 @@ def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
         watch.changed.wait(0.05)
     _check_router(supervisor.children)  # the world may have raced to the end without it
     if progress is not None:
-        progress(watch.tick, ticks)
+        progress(watch.tick, ticks, "")
     return ""
 
 

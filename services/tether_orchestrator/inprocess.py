@@ -11,9 +11,9 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from tether_agent.registry import make_batch_controller, make_controllers
+from tether_agent.team import Failure, Replies, Team, commands_by_agent
 from tether_core.controllers import Command
-from tether_core.reading import BatchReading
+from tether_core.reading import BatchReading, SensorReading
 from tether_world.faults import TickFaults
 from tether_world.lockstep import Answers, LockStep, Readings
 from tether_world.rundir import RunDirectory
@@ -22,45 +22,51 @@ from tether_world.simulation import Event, RunOutcome, Simulation
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
 
-Progress = Callable[[int, int], None]
+Progress = Callable[[int, int, str], None]  # (tick, ticks, note)
 
 
 class LocalAgents:
-    """Every agent's controller, called here (a lockstep.Agents).
-
-    All agents at once through the batch controller when every agent gets its
-    plain reading; otherwise one agent after the other. Both give the same bits.
-    """
+    """Every agent's controller, called here (a lockstep.Agents): all agents at once
+    through their classes' ``step_batch`` when every agent gets its plain reading,
+    otherwise one agent after the other. Both give the same bits."""
 
     def __init__(self, scenario: Scenario) -> None:
-        self.agent_ids = scenario.agent_ids
-        self.controllers = make_controllers(scenario, self.agent_ids)
-        self.batch = make_batch_controller(scenario, range(len(self.agent_ids)),
-                                           self.controllers)
+        self.team = Team(scenario, range(len(scenario.agent_ids)))
         self.readings: Readings = []
+        self._failed: dict[int, tuple[str, str]] = {}
 
     def send(self, readings: Readings, faults: TickFaults) -> None:
         self.readings = readings
 
     def gather(self, faults: TickFaults) -> Answers:
         readings = self.readings
+        lost = faults.command_lost  # lost on the way: the world would never see them
         if isinstance(readings, BatchReading):
-            if not faults.no_reading:
-                control, phi = self.batch.step(readings)
-                if not faults.command_lost:
-                    return control, phi
-                return {k: Command(readings.tick, (c[0], c[1]), p) for k, (c, p) in
-                        enumerate(zip(control.tolist(), phi.tolist(), strict=True))
-                        if k not in faults.command_lost}
-            readings = readings.readings(self.agent_ids)
-        got = {}
+            cut = sorted(faults.no_reading)
+            batch = readings.without(cut) if cut else readings
+            replies = self.team.answer(batch)
+            commands = replies.commands
+            if isinstance(commands, tuple) and not cut and not lost:
+                self._failed = replies.failed
+                return commands  # every agent answered: the arrays as they are
+            by_agent = commands_by_agent(commands, batch)
+        else:
+            replies = self._one_by_one(readings, faults)
+            by_agent = commands_by_agent(replies.commands, None)
+        self._failed = {k: f for k, f in replies.failed.items() if k not in lost}
+        return {k: c for k, c in by_agent.items() if k not in lost}
+
+    def _one_by_one(self, readings: list[SensorReading], faults: TickFaults) -> Replies:
+        out: dict[int, Command] = {}
+        failed: dict[int, Failure] = {}
         for k, reading in enumerate(readings):
-            if k in faults.no_reading:
-                continue
-            command = self.controllers[k].step(reading)
-            if k not in faults.command_lost:
-                got[k] = command
-        return got
+            if k not in faults.no_reading:
+                got = self.team.answer_one(k, reading)
+                if isinstance(got, Command):
+                    out[k] = got
+                else:
+                    failed[k] = got
+        return Replies(out, failed)
 
     def stop_reason(self) -> str | None:
         return None
@@ -70,6 +76,9 @@ class LocalAgents:
 
     def dead(self) -> set[int]:
         return set()
+
+    def failed(self) -> dict[int, tuple[str, str]]:
+        return self._failed
 
 
 def run_inprocess(
@@ -86,7 +95,7 @@ def run_inprocess(
 
     def on_state(s: Simulation) -> None:
         if progress is not None:
-            progress(s.tick, s.ticks)
+            progress(s.tick, s.ticks, "")
 
     if run is not None:
         run.write_scenario(scenario)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 from rich.console import Console
@@ -45,7 +46,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "--run RUN) instead of starting them; the run directory is the world's --out",
     )
     parser.add_argument("--run", metavar="RUN", default=None,
-                        help="with --attach: the run id the services were started with")
+                        help="the run id: the RUN of every key tether/RUN/... (default: the "
+                             "scenario's name and 8 random hex digits); with --attach, the "
+                             "id the services were started with. One key chunk: letters, "
+                             "digits, '_', '-', '.'")
+    parser.add_argument(
+        "--external", metavar="IDS", action="append", default=None,
+        help="agents started elsewhere (robots, programs in any language: docs/agents.md), "
+             "comma-separated, e.g. u0,u3: their processes are not started, the run waits "
+             "for their liveliness tokens like the others; what they need to join (run id, "
+             "endpoint, keys) is printed before the wait",
+    )
     parser.add_argument("--expect-recorder", action="store_true",
                         help="with --attach: also wait for the recorder's liveliness token")
     parser.add_argument("--force", action="store_true", help="overwrite a run already in --out")
@@ -92,7 +103,8 @@ def _say(console: Console, text: str) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Exit 0 when every tick ran, 1 if the run failed, 2 on bad input, 130 on Ctrl-C."""
-    from tether_schemas.loading import load_scenario
+    from tether_agent.registry import load_checked
+    from tether_orchestrator.distributed import run_id_problem
 
     err = Console(stderr=True)
     if args.secure:
@@ -104,8 +116,20 @@ def main(args: argparse.Namespace) -> int:
         _say(err, "--wire per-host: only for distributed runs that start their own agent "
                   "hosts; drop --inprocess/--attach")
         return EXIT_BAD_INPUT
-    if args.attach or args.run or args.expect_recorder:
+    if args.run is not None and not args.attach and run_id_problem(args.run):
+        # (--attach takes the id the services were started with, as they took it)
+        _say(err, f"--run: {run_id_problem(args.run)}")
+        return EXIT_BAD_INPUT
+    external = _external_ids(args.external)
+    if external is None:
+        _say(err, "--external: expected agent ids, comma-separated, e.g. --external u0,u3")
+        return EXIT_BAD_INPUT
+    if args.attach or args.expect_recorder:
         return _attach_main(args, err)
+    problem = _distributed_only_problem(args, external)
+    if problem:
+        _say(err, problem)
+        return EXIT_BAD_INPUT
     if args.agents_per_process < 1:
         _say(err, "--agents-per-process: expected a whole number >= 1, "
                   f"got {args.agents_per_process}")
@@ -119,17 +143,39 @@ def main(args: argparse.Namespace) -> int:
         _say(err, "--no-recorder: there is no recording to show in a viewer; drop --viewer")
         return EXIT_BAD_INPUT
     try:
-        scenario = load_scenario(args.scenario)
-        out = args.out or default_out(scenario.name)
-        run = RunDirectory.create(out, force=args.force)
+        scenario, _ = load_checked(args.scenario)  # controllers too: nothing may start yet
     except TetherError as exc:
         _say(err, str(exc))
         return EXIT_BAD_INPUT
+    if external:
+        from tether_orchestrator.distributed import outside_problems
+
+        problems = outside_problems(scenario, external)
+        if problems:
+            _say(err, "\n".join(problems))
+            return EXIT_BAD_INPUT
+    with ExitStack() as claims:
+        try:
+            if args.run is not None:  # a chosen id: no other run here may have it meanwhile
+                from tether_orchestrator.distributed import claim_run_id
+
+                claims.enter_context(claim_run_id(args.run))
+            out = args.out or default_out(scenario.name)
+            run = RunDirectory.create(out, force=args.force)
+        except TetherError as exc:
+            _say(err, str(exc))
+            return EXIT_BAD_INPUT
+        return _run_and_report(args, err, scenario, run, out, viewer, external)
+
+
+def _run_and_report(args: argparse.Namespace, err: Console, scenario, run: RunDirectory,  # type: ignore[no-untyped-def]
+                    out: Path, viewer: ViewerOptions | None, external: list[str]) -> int:
     if viewer is not None and viewer.announce():  # one line, unwrapped: it holds a URL
         err.print(viewer.announce(), markup=False, highlight=False, soft_wrap=True)
     try:
         with progress_bar(scenario.name, enabled=not args.quiet) as progress:
-            outcome = _run(args, scenario, run, progress, viewer, lambda text: _say(err, text))
+            outcome = _run(args, scenario, run, progress, viewer, lambda text: _say(err, text),
+                           external)
     except KeyboardInterrupt:
         _say(err, f"Interrupted; the run directory records how far it got: {out}")
         return EXIT_INTERRUPTED
@@ -151,7 +197,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # type: ignore[no-untyped-def]
-         viewer: ViewerOptions | None, say) -> RunOutcome:
+         viewer: ViewerOptions | None, say, external: list[str]) -> RunOutcome:
     if args.inprocess:
         from tether_orchestrator.inprocess import run_inprocess
 
@@ -170,16 +216,47 @@ def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # typ
         say=say,
         secure=args.secure,
         wire=args.wire,
+        run_id=args.run,
+        external=external,
     )
+
+
+def _external_ids(values: list[str] | None) -> list[str] | None:
+    """The ids of ``--external`` (repeatable, comma-separated), without repeats; None if
+    the flag was given without an id."""
+    if values is None:
+        return []
+    ids = [a.strip() for v in values for a in v.split(",") if a.strip()]
+    return list(dict.fromkeys(ids)) or None
+
+
+def _distributed_only_problem(args: argparse.Namespace, external: list[str]) -> str:
+    """Why --run or --external cannot go with the other flags of a run that starts its own
+    services, or ''."""
+    if args.inprocess and args.run is not None:
+        return "--run: an in-process run has no bus, so no run id; drop --run or --inprocess"
+    if not external:
+        return ""
+    if args.inprocess:
+        return ("--external: an in-process run has no bus for outside agents to join; "
+                "drop --inprocess")
+    if args.wire == "per-host":
+        return ("--external: an outside agent speaks the per-agent wire (its own sensor and "
+                "command keys), which the world does not serve with --wire per-host; drop "
+                "--wire per-host")
+    return ""
 
 
 def _secure_problem(args: argparse.Namespace) -> str:
     """Why --secure cannot go with the other flags, or ''."""
     if args.inprocess:
         return "--secure: an in-process run has no bus to secure; drop --inprocess"
-    if args.attach or args.run or args.expect_recorder:
+    if args.attach or args.expect_recorder:
         return ("--secure: attached services were started elsewhere, with their own zenoh "
                 "configuration; drop --attach (secure those with `tether router -c` rules)")
+    if args.external:
+        return ("--secure: outside agents would need credentials made for the run (the router "
+                "lets in only the processes it starts); drop --external (docs/agents.md)")
     if args.mode or args.connect or args.listen or args.config:
         return ("--secure: the run starts its own router and makes every session's "
                 "configuration; drop -m/-e/-l/-c")
@@ -207,7 +284,10 @@ def _attach_main(args: argparse.Namespace, err: Console) -> int:
 
     problems = []
     if not args.attach:
-        problems.append("--run and --expect-recorder go with --attach")
+        problems.append("--expect-recorder goes with --attach")
+    if args.external:
+        problems.append("--external: with --attach every service is started elsewhere "
+                        "already; drop --external")
     if args.attach and not args.run:
         problems.append("--attach: needs --run RUN, the run id the services were started with")
     if args.inprocess:

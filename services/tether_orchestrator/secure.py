@@ -5,7 +5,9 @@ The orchestrator starts a `tether router` child with access control rules
 orchestrator included, is a client of it with its own user and password. The
 user of a service process is its log name (``world``, ``recorder``,
 ``agent-ID``, ``host-FIRST-LAST``), the orchestrator's is ``orchestrator``.
-Credentials are made for the run in ``DIR/secrets/`` (mode 0700, files 0600),
+An operator's credential, ``DIR/secrets/operator.json5``, is the only one that may
+use `tether ctl` on the run. Credentials are made for the run in ``DIR/secrets/``
+(mode 0700, files 0600),
 reach each child as a ``-c`` config file (never on a command line) and are
 deleted when the run ends: the router that knew them is gone by then.
 """
@@ -32,7 +34,8 @@ from tether_orchestrator.starters import (
     tether_command,
 )
 
-ORCHESTRATOR = "orchestrator"  # the orchestrator's own user (it is no child process)
+ORCHESTRATOR = "orchestrator"
+OPERATOR = "operator"  # the orchestrator's own user (it is no child process)
 SECRETS_DIR = "secrets"
 
 
@@ -58,7 +61,9 @@ class SecureBus:
 
         A process is an agent process if it hosts agents; the rest are named by role.
         """
-        members = [Member(ORCHESTRATOR, "orchestrator")]
+        # The operator's credential (tether ctl -c DIR/secrets/operator.json5): the only one
+        # that may control the run.
+        members = [Member(ORCHESTRATOR, "orchestrator"), Member(OPERATOR, "operator")]
         for spec in specs:
             if spec.agents:  # the host id exists in the per-host wire mode only
                 members.append(Member(spec.name, "agent", spec.agents, spec.host))

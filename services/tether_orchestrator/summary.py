@@ -35,12 +35,13 @@ def progress_bar(label: str, enabled: bool) -> Iterator[ProgressFn | None]:
     bar = Progress(*columns, console=Console(stderr=True), transient=True)
     task: TaskID | None = None
 
-    def update(tick: int, total: int) -> None:
+    def update(tick: int, total: int, note: str = "") -> None:
         nonlocal task
         if task is None:
             task = bar.add_task(label, total=total)
             bar.start()
-        bar.update(task, completed=tick, total=total)
+        bar.update(task, completed=tick, total=total,
+                   description=f"{label} ({note})" if note else label)
 
     try:
         yield update
@@ -77,11 +78,17 @@ def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = 
         ("min pair distance", _fmt(metrics["min_pair_distance"], " m")),
         ("min obstacle distance", _fmt(metrics["min_obstacle_distance"], " m")),
         ("min boundary distance", _fmt(metrics["min_boundary_distance"], " m")),
-        ("final error", f"{_fmt(metrics['final_error'])} (tolerance {_fmt(metrics['tolerance'])})"),
-        ("converged", _fmt(metrics["converged"])
-         + (f" (from t = {_fmt(metrics['convergence_time'], ' s')})"
-            if metrics["convergence_time"] is not None else "")),
     ]
+    if "final_error" in metrics:  # a free task has no goal, so no error
+        rows += [
+            ("final error",
+             f"{_fmt(metrics['final_error'])} (tolerance {_fmt(metrics['tolerance'])})"),
+            ("converged", _fmt(metrics["converged"])
+             + (f" (from t = {_fmt(metrics['convergence_time'], ' s')})"
+                if metrics["convergence_time"] is not None else "")),
+        ]
+    if metrics.get("controller_errors"):
+        rows.append(("controller errors", _fmt(metrics["controller_errors"])))
     if "final_heading_error" in metrics:
         rows.append(("final heading error", _fmt(metrics["final_heading_error"], " rad")))
     if metrics.get("missed_deadlines"):

@@ -4,6 +4,12 @@ Each seed drops every given start and lets the scenario's ``placement`` place
 the agents (DESIGN.md's feasibility rules), then runs in process. A run
 succeeds when the graph stayed connected, no agent touched another agent, an
 obstacle or the boundary, and the task converged.
+
+A sweep is the smallest campaign (``tether campaign`` with an empty grid): the
+campaign imports ``seeded_variant`` and ``succeeded`` from here, so both seed and
+judge runs alike. The sweep stays a sequential loop in this process rather than a
+call into the campaign: it lives in the orchestrator, a layer below
+``tether_campaign``, and needs no Dask cluster for a few seeds.
 """
 
 from __future__ import annotations
@@ -38,7 +44,8 @@ def seeded_variant(data: dict[str, Any], seed: int) -> dict[str, Any]:
 
 
 def succeeded(metrics: dict[str, Any]) -> bool:
-    """Connected throughout, nothing touched, converged."""
+    """Connected throughout, nothing touched, converged (a free task has no goal: the first
+    two)."""
     clear = all(
         metrics[key] is None or metrics[key] > 0.0
         for key in ("min_obstacle_distance", "min_boundary_distance")
@@ -46,7 +53,8 @@ def succeeded(metrics: dict[str, Any]) -> bool:
     kind_ok = metrics.get("final_heading_error") is not None or (
         metrics["min_pair_distance"] is None or metrics["min_pair_distance"] > 0.0
     )
-    return bool(metrics["connected_throughout"] and clear and kind_ok and metrics["converged"])
+    converged = metrics.get("converged", True)
+    return bool(metrics["connected_throughout"] and clear and kind_ok and converged)
 
 
 def sweep(data: dict[str, Any], seeds: Iterable[int], source: str = "") -> Iterator[dict[str, Any]]:
@@ -61,12 +69,12 @@ def sweep(data: dict[str, Any], seeds: Iterable[int], source: str = "") -> Itera
             "seed": seed,
             "success": succeeded(m),
             "connected_throughout": m["connected_throughout"],
-            "converged": m["converged"],
-            "final_error": m["final_error"],
+            "converged": m.get("converged"),
+            "final_error": m.get("final_error"),
             "fiedler_min": m["fiedler_min"],
             "min_pair_distance": m["min_pair_distance"],
             "min_obstacle_distance": m["min_obstacle_distance"],
-            "convergence_time": m["convergence_time"],
+            "convergence_time": m.get("convergence_time"),
         }
         if "final_heading_errors" in m:
             row["final_heading_error"] = m["final_heading_error"]

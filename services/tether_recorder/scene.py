@@ -73,9 +73,10 @@ class Scene:
                 edges = np.sort(np.array([[index[a], index[b]] for a, b in task.edges],
                                          dtype=np.intp), axis=1)
             shape = np.array([task.shape[a] for a in ids], dtype=np.float64)
-        else:
+        elif task.kind == "rendezvous":
             goal = np.array(task.goal, dtype=np.float64)
             heading = float(task.goal_heading)
+        if task.kind != "formation":
             informed = np.array([a in task.informed for a in ids], dtype=bool)
         return cls(
             name=scenario.name,

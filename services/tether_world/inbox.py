@@ -1,9 +1,11 @@
 """The world's command inbox: one slot per agent for the current tick, filled from the bus.
 
 Zenoh delivers commands on its own threads; :meth:`CommandInbox.offer` checks
-each one (its key names a known agent, it decodes as a CommandMsg, it is for
-the current tick, it is the agent's first for that tick) and either fills the
-agent's slot or counts the drop. The world thread waits in :meth:`wait` until
+each one (its key names a known agent, it decodes as a CommandMsg or a
+NoCommandMsg, it is for the current tick, it is the agent's first answer for
+that tick) and either fills the agent's slot or counts the drop. An agent that
+answers without a command (its controller failed) has answered: the world
+does not wait for it. The world thread waits in :meth:`wait` until
 every slot is full, the deadline passes, or a stop is requested.
 """
 
@@ -14,7 +16,7 @@ import time
 from collections import Counter
 
 from tether_bus import keys
-from tether_bus.agentwire import command_of
+from tether_bus.agentwire import NoCommand, answer_of
 from tether_bus.codec import WireError, decode
 from tether_bus.hostwire import commands_from
 from tether_core.controllers import Command
@@ -34,6 +36,8 @@ class CommandInbox:
         self._cond = threading.Condition()
         self._tick = -1
         self._slots: dict[int, Command] = {}
+        # Agents that answered the tick without a command: (reason, error).
+        self._failed: dict[int, tuple[str, str]] = {}
         self._ignore: set[int] = set()
         self._dead: set[int] = set()  # agents whose liveliness token is gone
         self._revived: set[int] = set()  # tokens back, waited for again from the next tick
@@ -54,6 +58,7 @@ class CommandInbox:
         with self._cond:
             self._tick = tick
             self._slots = {}
+            self._failed = {}
             self._ignore = ignore or set()
             self._dead -= self._revived
             self._revived = set()
@@ -70,12 +75,12 @@ class CommandInbox:
             self._drop(key, "per_host_wire")
             return
         try:
-            command = command_of(payload)
+            answer = answer_of(payload)
         except WireError:
             self._drop(key, "malformed")
             return
         with self._cond:
-            self._accept_locked(key, idx, command)
+            self._accept_locked(key, idx, answer)
 
     def offer_host(self, key: str, payload: bytes) -> None:
         """Take one host's batched commands (``--wire per-host``; any thread)."""
@@ -94,20 +99,30 @@ class CommandInbox:
         if not set(rows) <= group:
             self._drop(key, "not_its_agent")
             return
+        failed = [(f.agent, f.reason, f.error) for f in msg.failed]
+        if not {k for k, _, _ in failed} <= group:
+            self._drop(key, "not_its_agent")
+            return
         with self._cond:
             for k, c, p in zip(rows, control.tolist(), phi.tolist(), strict=True):
                 self._accept_locked(key, k, Command(msg.tick, (c[0], c[1]), p))
+            for k, reason, error in failed:
+                self._accept_locked(key, k, (msg.tick, reason, error))
 
-    def _accept_locked(self, key: str, idx: int, command: Command) -> None:
-        if command.tick != self._tick:
-            reason = "stale_tick" if command.tick < self._tick else "future_tick"
+    def _accept_locked(self, key: str, idx: int, answer: Command | NoCommand) -> None:
+        tick = answer.tick if isinstance(answer, Command) else answer[0]
+        if tick != self._tick:
+            reason = "stale_tick" if tick < self._tick else "future_tick"
             self._drop_locked(key, reason)
         elif idx in self._ignore:
             self._drop_locked(key, "fault_injected")
-        elif idx in self._slots:
+        elif idx in self._slots or idx in self._failed:
             self._drop_locked(key, "duplicate")
         else:
-            self._slots[idx] = command
+            if isinstance(answer, Command):
+                self._slots[idx] = answer
+            else:
+                self._failed[idx] = (answer[1], answer[2])
             self._pending.discard(idx)
             if not self._pending:
                 self._cond.notify_all()
@@ -130,6 +145,11 @@ class CommandInbox:
     def dead(self) -> set[int]:
         with self._cond:
             return set(self._dead)
+
+    def failed(self) -> dict[int, tuple[str, str]]:
+        """This tick's agents that answered without a command: (reason, error)."""
+        with self._cond:
+            return dict(self._failed)
 
     def request_stop(self, reason: str) -> None:
         with self._cond:

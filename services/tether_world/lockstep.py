@@ -24,6 +24,7 @@ import numpy as np
 
 from tether_core.controllers import Command
 from tether_core.reading import BatchReading, SensorReading
+from tether_world.clock import Clock
 from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
 
@@ -37,6 +38,9 @@ Readings = BatchReading | list[SensorReading]
 Answers = dict[int, Command] | tuple[np.ndarray, np.ndarray]
 # How a run ended early: (status, reason).
 Stop = tuple[str, str]
+# A controller that keeps failing gets an event when its error changes, at most this many
+# per agent; every failure is counted in metrics.json (controller_errors).
+MAX_ERROR_EVENTS = 10
 
 
 class Agents(Protocol):
@@ -57,6 +61,10 @@ class Agents(Protocol):
     def dead(self) -> set[int]:
         """Agents known to be gone: their missing commands are lost, not late."""
 
+    def failed(self) -> dict[int, tuple[str, str]]:
+        """Agents that answered the tick without a command: (reason, error), the reason
+        ``controller_error`` (their controller raised) or ``invalid_command``."""
+
 
 class Pacer:
     """With realtime r > 0, keeps simulated time at r times wall-clock time."""
@@ -66,8 +74,10 @@ class Pacer:
         self.dt = dt
         self.start = time.perf_counter()
 
-    def restart(self) -> None:
-        self.start = time.perf_counter()
+    def restart(self, tick: int = 0) -> None:
+        """Pace from now on as if ``tick`` were now (after a pause or a rate change)."""
+        ahead = tick * self.dt / self.realtime if self.realtime > 0 else 0.0
+        self.start = time.perf_counter() - ahead
 
     def wait(self, tick: int) -> None:
         if self.realtime > 0:
@@ -87,19 +97,23 @@ class LockStep:
 
     def __init__(self, sim: Simulation, agents: Agents, emit: Callable[[Event], None],
                  run: RunDirectory | None = None,
-                 on_state: Callable[[Simulation], None] | None = None) -> None:
+                 on_state: Callable[[Simulation], None] | None = None,
+                 clock: Clock | None = None) -> None:
         scenario = sim.scenario
         self.sim = sim
         self.agents = agents
         self.emit = emit
         self.rundir = run
         self.on_state = on_state
+        self.clock = clock  # an operator's pause, step and rate (the world service's)
         self.plan = FaultPlan(scenario)
         self.policy = scenario.lockstep.on_miss
         self.pacer = Pacer(scenario.time.realtime, sim.dt)
         self.faults = TickFaults()
         self.last = np.zeros((sim.n, 2))  # the "hold" policy's memory
         self.missed = 0
+        self.counts = {"controller_errors": 0, "commands_invalid": 0}
+        self._errors: dict[int, tuple[int, str]] = {}  # agent -> (events so far, last error)
 
     def run(self) -> Stop:
         """From state 0 to the last tick, a stop request or an abort: (status, reason)."""
@@ -107,6 +121,7 @@ class LockStep:
         self._hand_out()
         self.pacer.restart()
         while not self.sim.done:
+            self._hold()
             stop = self.step()
             if stop is not None:
                 return stop
@@ -122,6 +137,9 @@ class LockStep:
             return "stopped", reason
         for event in self.agents.notes(sim.tick, sim.t):
             self.emit(event)
+        failed = self.agents.failed()
+        for k, (why, error) in sorted(failed.items()):
+            self._report_failure(k, why, error)
         assembled = self._assemble(answers)
         if assembled is None:
             late = [a for k, a in enumerate(sim.agent_ids) if k not in answers]
@@ -131,7 +149,9 @@ class LockStep:
         dead = self.agents.dead() if missing else set()
         for k in missing:
             event = miss_event(sim, k, self.faults, self.policy)
-            if k in dead and event["cause"] == "deadline":
+            if k in failed and event["cause"] == "deadline":
+                event.update(kind="command_lost", cause=failed[k][0])
+            elif k in dead and event["cause"] == "deadline":
                 event.update(kind="command_lost", cause="agent_dead")
             self.emit(event)
             self.missed += event["kind"] == "deadline_missed"
@@ -152,7 +172,11 @@ class LockStep:
         sim = self.sim
         metrics = finish_metrics(sim, wall, status, mode=mode)
         metrics.update(missed_deadlines=self.missed, stop_reason=reason,
-                       faults=self.plan.counts, **extra)
+                       faults=self.plan.counts, controller_errors=self.counts["controller_errors"])
+        # A command that is not two finite numbers is dropped, as a malformed one on the bus.
+        extra["commands_dropped"] = extra.get("commands_dropped", 0) + self.counts[
+            "commands_invalid"]
+        metrics.update(extra)
         if self.rundir is not None:
             self.rundir.write_results(sim, metrics)
         self.emit({"tick": sim.tick, "t": sim.t, "kind": "run_stop", "status": status,
@@ -173,11 +197,42 @@ class LockStep:
             readings = self.plan.readings(sim.readings(), faults)
         self.agents.send(readings, faults)
 
+    def _report_failure(self, k: int, why: str, error: str) -> None:
+        """An event for an agent that answered without a command: every invalid command
+        (as every dropped one), a controller error when its text changes (bounded)."""
+        sim = self.sim
+        head = {"tick": sim.tick, "t": sim.t, "agent": sim.agent_ids[k]}
+        if why == "invalid_command":
+            self.counts["commands_invalid"] += 1
+            self.emit({**head, "kind": "command_dropped", "reason": why, "error": error,
+                       "count": 1})
+            return
+        self.counts["controller_errors"] += 1
+        events, last = self._errors.get(k, (0, ""))
+        if error != last and events < MAX_ERROR_EVENTS:
+            self._errors[k] = (events + 1, error)
+            kind, _, message = error.partition(": ")
+            self.emit({**head, "kind": "controller_error", "exception": kind,
+                       "message": message})
+
     def _assemble(self, answers: Answers) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
         if isinstance(answers, tuple):
             control, phi = answers
             return control, phi, []
         return assemble(self.sim.n, answers, self.last, self.policy)
+
+    def _hold(self) -> None:
+        """While an operator has paused the run; then pace from here at the rate in force."""
+        if self.clock is None:
+            return
+        sim = self.sim
+
+        def emit(event: Event) -> None:
+            self.emit({"tick": sim.tick, "t": sim.t, **event})
+
+        if self.clock.before_tick(emit):
+            self.pacer.realtime = self.clock.rate
+            self.pacer.restart(sim.tick)
 
     def _state_done(self) -> None:
         if self.rundir is not None:

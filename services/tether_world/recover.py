@@ -12,7 +12,7 @@ from typing import Any
 from tether_core.errors import ScenarioError, TetherError
 from tether_core.metrics import summarize
 from tether_world.rundir import RunDirectory
-from tether_world.simulation import task_error_for
+from tether_world.simulation import task_error_for, tolerance_of
 from tether_world.ticklog import LOG_NAME, read_log
 
 
@@ -28,7 +28,7 @@ def finish_from_log(path: Path, reason: str) -> dict[str, Any]:
     if len(log.t) == 0:
         raise ScenarioError(f"{path}: the tick log holds no complete state.")
     heading = task_error_for(scenario).heading_errors(log.pose[-1])
-    metrics = summarize(log.t, log.series, heading, float(scenario.task.tolerance),
+    metrics = summarize(log.t, log.series, heading, tolerance_of(scenario),
                         scenario.task.kind)
     ticks = len(log.t) - 1
     metrics.update(status="crashed", stop_reason=reason, scenario=scenario.name,

@@ -24,7 +24,8 @@ from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import host_sensor_message
 from tether_core.controllers import Command
 from tether_core.reading import BatchReading, from_readings
-from tether_schemas.wire import ControlMsg, EventMsg
+from tether_schemas.wire import ControlMsg, CtlMsg, EventMsg
+from tether_world.clock import Clock
 from tether_world.faults import TickFaults
 from tether_world.history import History
 from tether_world.inbox import CommandInbox
@@ -77,6 +78,9 @@ class World:
         self.state_pub = fast_publisher(session, keys.state(run_id))
         self.events_pub = fast_publisher(session, keys.events(run_id))
         self._start = threading.Event()
+        self.clock = Clock(sim.scenario.time.realtime)
+        self.clock.watch_stop(lambda: self.inbox.stop_reason is not None)
+        self.phase = "waiting"  # then running, then stopped
         self._alive: set[str] = set()
         # (agent, alive) since the last tick, drained into events; appended on zenoh's threads
         self.liveliness_changes: collections.deque[tuple[str, bool]] = collections.deque()
@@ -96,10 +100,50 @@ class World:
             self.inbox.drop(str(sample.key_expr), "malformed")
             return
         if msg.kind == "stop":
-            self.inbox.request_stop(msg.reason or "stop requested")
-            with self._alive_changed:
-                self._alive_changed.notify_all()  # and wait_for_agents
+            self._stop(msg.reason or "stop requested")
         self._start.set()  # a stop before the start must wake wait_for_start too
+
+    def _stop(self, reason: str) -> None:
+        self.inbox.request_stop(reason)
+        self.clock.wake()  # a paused run too
+        with self._alive_changed:
+            self._alive_changed.notify_all()  # and wait_for_agents
+
+    def on_ctl(self, query: Any) -> None:
+        """An operator's command (`tether ctl`), acknowledged by a reply."""
+        with query:  # leaving it sends the final reply: the querier's get ends
+            payload = query.payload
+            try:
+                msg = decode(b"" if payload is None else payload.to_bytes(), CtlMsg)
+            except WireError as exc:
+                self.inbox.drop(str(query.key_expr), "malformed")
+                query.reply_err(str(exc).encode())
+                return
+            ok, message = self._control(msg)
+            query.reply(keys.ctl(self.run_id), pack(self.ctl_reply(ok, message)))
+
+    def _control(self, msg: CtlMsg) -> tuple[bool, str]:
+        if msg.op == "status":
+            return True, ""
+        if self.phase == "stopped":
+            return False, "the run has ended"
+        if msg.op == "stop":
+            self._stop(msg.reason or "stopped by an operator (tether ctl)")
+            return True, "stopping"
+        clock = self.clock
+        done = {"pause": clock.pause, "resume": clock.resume,
+                "step": lambda: clock.step(msg.n),
+                "rate": lambda: clock.set_rate(msg.factor)}[msg.op]()
+        return True, done
+
+    def ctl_reply(self, ok: bool, message: str) -> dict[str, Any]:
+        sim = self.sim
+        state = self.phase if self.phase != "running" else self.clock.state
+        with self._alive_changed:
+            alive = sorted(self._alive)
+        return {"kind": "ctl_reply", "ok": ok, "message": message, "run_id": self.run_id,
+                "tick": sim.tick, "t": sim.t, "ticks": sim.ticks, "state": state,
+                "rate": self.clock.rate, "alive": alive}
 
     def on_token(self, sample: Any) -> None:
         """Agents' liveliness, seen on the world's own links to them."""
@@ -209,6 +253,9 @@ class World:
     def dead(self) -> set[int]:
         return self.inbox.dead()
 
+    def failed(self) -> dict[int, tuple[str, str]]:
+        return self.inbox.failed()
+
 
 def host_groups(agent_ids: tuple[str, ...], per_host: int) -> list[HostGroup]:
     """The agent hosts of ``--wire per-host``: ``h0``, ``h1``, ... with ``per_host``
@@ -236,7 +283,8 @@ def serve(
     sim = Simulation(scenario, history=False)  # its history is the tick log
     with open_session(zenoh_options) as session:
         world = World(session, sim, run_id, run, scenario.lockstep.deadline, hosts)
-        lockstep = LockStep(sim, world, world.emit, run, on_state=world.publish_state)
+        lockstep = LockStep(sim, world, world.emit, run, on_state=world.publish_state,
+                            clock=world.clock)
         remote = zenoh.Locality.REMOTE
         with (
             session.declare_subscriber(keys.all_commands(run_id), world.on_command),
@@ -248,6 +296,7 @@ def serve(
                                                     history=True),
             session.declare_queryable(keys.history(run_id),  # for late and restarted recorders
                                       History(out, keys.history(run_id)).on_query),
+            session.declare_queryable(keys.ctl(run_id), world.on_ctl),  # tether ctl
         ):
             # Declared last: whoever sees this token knows our subscribers are in place.
             token = session.liveliness().declare_token(keys.alive(run_id, "world", "world"))
@@ -263,11 +312,13 @@ def serve(
                     started = time.perf_counter()
                     world.emit({"tick": 0, "t": 0.0, "kind": "run_start", "mode": "distributed",
                                 "run_id": run_id})
+                    world.phase = "running"
                     status, reason = lockstep.run()
             except SystemExit:
                 status, reason = "terminated", "the world service received SIGTERM"
                 raise
             finally:
+                world.phase = "stopped"
                 outcome = lockstep.finish(status, reason, time.perf_counter() - started,
                                           "distributed", run_id=run_id,
                                           commands_dropped=world.inbox.dropped_total)

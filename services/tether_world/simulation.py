@@ -9,6 +9,7 @@ caused (formation or initial edges leaving the sensing radius, and coming back).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -48,8 +49,15 @@ def task_error_for(scenario: Scenario) -> TaskError:
             dtype=np.float64,
         )
         return TaskError("formation", edges.reshape(-1, 2), offsets.reshape(-1, 2))
-    return TaskError("rendezvous", goal=np.array(task.goal, dtype=np.float64),
-                     goal_heading=task.goal_heading)
+    if task.kind == "rendezvous":
+        return TaskError("rendezvous", goal=np.array(task.goal, dtype=np.float64),
+                         goal_heading=task.goal_heading)
+    return TaskError("free")
+
+
+def tolerance_of(scenario: Scenario) -> float:
+    """The task's convergence tolerance; NaN for a free task (no goal)."""
+    return float(getattr(scenario.task, "tolerance", math.nan))
 
 
 class Simulation:
@@ -62,7 +70,7 @@ class Simulation:
         self.scenario = scenario
         self.history = history
         self.agent_ids = scenario.agent_ids
-        informed = set(scenario.task.informed) if scenario.task.kind == "rendezvous" else set()
+        informed = set(getattr(scenario.task, "informed", ()))
         self.sensor = SensorModel(
             agent_ids=self.agent_ids,
             workspace_radius=scenario.world.workspace_radius,
@@ -201,7 +209,7 @@ class Simulation:
     def metrics(self) -> dict[str, object]:
         """metrics.json's task quantities for the ticks run so far."""
         t = np.arange(self.tick + 1, dtype=np.float64) * self.dt
-        tolerance = float(self.scenario.task.tolerance)
+        tolerance = tolerance_of(self.scenario)
         heading = self.task_error.heading_errors(self.pose)
         return summarize(t, self.series.arrays(), heading, tolerance, self.task_error.kind)
 

@@ -1,0 +1,150 @@
+"""The paper's two laws as controllers of the public API, registered as ``formation`` and
+``rendezvous`` in the entry-point group ``tether.controllers`` like anyone's.
+
+They read their constants from the task section in :class:`AgentInfo` (what the
+paper's agent i knows: its own desired offsets, the gains, and the goal if it is
+informed) and run tether_core's laws, which are written on plain floats.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+from tether_agent.api import AgentInfo, Batch, Command, Controller, Params, Reading
+from tether_core.controllers import SMALL_BATCH, FormationController, RendezvousController
+from tether_core.formation import FormationParams
+from tether_core.formation_batch import FormationBatch
+from tether_core.rendezvous import RendezvousParams
+
+
+class _PaperLaw(Controller):
+    """A law of tether_core, written on plain floats: its batches skip the arrays of
+    :class:`Reading` (the same floats, converted once for the whole batch)."""
+
+    law: FormationController | RendezvousController
+
+    def step(self, reading: Reading) -> Command:
+        c = self.law.step(reading.sensor_reading())
+        return Command(c.control, c.phi)
+
+    @classmethod
+    def step_batch(cls, controllers: Sequence[Controller],
+                   batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
+        plain = batch.readings.readings(batch.agent_ids)
+        out = []
+        for c, r in zip(controllers, plain, strict=True):
+            assert isinstance(c, _PaperLaw)
+            answer = c.law.step(r)
+            out.append(Command(answer.control, answer.phi))
+        return out
+
+
+class Formation(_PaperLaw):
+    """Kan, Shea and Dixon's formation law: u_i = -K grad phi_i, with the navigation
+    function over the desired edges, collision and connectivity barriers. Its constants
+    (alpha, K, delta_1, delta_2, the shape) come from the formation task."""
+
+    dynamics: ClassVar[tuple[str, ...]] = ("single_integrator",)
+    tasks: ClassVar[tuple[str, ...]] = ("formation",)
+
+    def __init__(self, agent: AgentInfo, params: Params) -> None:
+        super().__init__(agent, params)
+        self.law: FormationController = FormationController(formation_params(agent))
+        self._batch: FormationBatch | None = None
+
+    @classmethod
+    def step_batch(cls, controllers: Sequence[Controller],
+                   batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
+        """Vectorised over the agents, bit for bit the scalar law (numpy's per-call cost
+        outweighs what that saves below SMALL_BATCH agents)."""
+        if len(batch) < SMALL_BATCH:
+            return super().step_batch(controllers, batch)
+        return _formation_batch(controllers, batch).control(batch.readings)
+
+
+def _formation_batch(controllers: Sequence[Controller], batch: Batch) -> FormationBatch:
+    """The batch law of these agents, kept by the first of them. A batch law serves any
+    subset of its agents (those of a tick on which some got no reading), so it is built
+    again only for agents it does not know."""
+    first = controllers[0]
+    assert isinstance(first, Formation)
+    rows = batch.readings.agents
+    law = first._batch
+    if law is None or not np.all(np.isin(rows, law.agents)):
+        index = {a: k for k, a in enumerate(batch.agent_ids)}
+        params = [c.law.params for c in controllers if isinstance(c, Formation)]
+        law = first._batch = FormationBatch.build(params, rows.tolist(), index)
+    return law
+
+
+class RendezvousParamsModel(Params):
+    heading_mode: Literal["paper", "reverse"] | None = Field(
+        None, description='"paper" (the law as published) or "reverse" (reaches theta*, '
+        "docs/heading.md); default: the task's heading_mode.")
+
+
+class Rendezvous(_PaperLaw):
+    """Kan, Shea and Dixon's rendezvous law for unicycles: the dipolar navigation function
+    for informed robots, consensus for followers; v_i = k_v |grad phi_i| cos(theta_i -
+    theta_di), w_i = -k_w (theta_i - theta_di) + d(theta_di)/dt. Its constants come from
+    the rendezvous task; ``heading_mode`` ("paper" or "reverse", docs/heading.md)
+    overrides the task's."""
+
+    Params: ClassVar[type[Params]] = RendezvousParamsModel
+    dynamics: ClassVar[tuple[str, ...]] = ("unicycle",)
+    tasks: ClassVar[tuple[str, ...]] = ("rendezvous",)
+
+    def __init__(self, agent: AgentInfo, params: Any) -> None:
+        super().__init__(agent, params)
+        self.law: RendezvousController = RendezvousController(
+            rendezvous_params(agent, params.heading_mode))
+
+
+# One pass over the formation's edges serves every agent of a run (10,000 agents would
+# otherwise scan 20,000 edges each); the last task's table only, by identity.
+_near: tuple[Any, dict[str, list[str]]] | None = None
+
+
+def _desired_neighbours(task: Any) -> dict[str, list[str]]:
+    global _near
+    if _near is None or _near[0] is not task:
+        near: dict[str, list[str]] = {a: [] for a in task.shape}
+        for a, b in task.edges:
+            near[a].append(b)
+            near[b].append(a)
+        _near = (task, near)
+    return _near[1]
+
+
+def formation_params(agent: AgentInfo) -> FormationParams:
+    """Agent i's offsets c_ij = shape[i] - shape[j] over its desired edges, and the law's
+    constants."""
+    task = agent.task
+    me = task.shape[agent.id]
+    offsets: dict[str, tuple[float, float]] = {}
+    for other in _desired_neighbours(task)[agent.id]:
+        there = task.shape[other]
+        offsets[other] = (me[0] - there[0], me[1] - there[1])
+    return FormationParams(offsets=offsets, alpha=task.alpha, gain=task.gain,
+                           collision_buffer=task.collision_buffer,
+                           connectivity_buffer=task.connectivity_buffer,
+                           sensing_radius=agent.sensing_radius)
+
+
+def rendezvous_params(agent: AgentInfo, heading_mode: str | None = None) -> RendezvousParams:
+    """Robot i's constants; only informed robots are told the goal."""
+    task = agent.task
+    informed = agent.informed
+    return RendezvousParams(
+        informed=informed,
+        goal=(task.goal[0], task.goal[1]) if informed else (0.0, 0.0),
+        goal_heading=task.goal_heading if informed else 0.0,
+        alpha=task.alpha, epsilon=task.epsilon, gain_linear=task.gain_linear,
+        gain_angular=task.gain_angular, collision_buffer=task.collision_buffer,
+        connectivity_buffer=task.connectivity_buffer, sensing_radius=agent.sensing_radius,
+        heading_mode=heading_mode or task.heading_mode,
+    )

@@ -1,0 +1,121 @@
+"""`tether ctl RUN pause | resume | step [N] | rate FACTOR | status | stop [REASON]`: operate
+a distributed run from any machine that reaches it, with zenoh's own flags.
+
+Each command is a query on the world's ``world/ctl`` and the world's reply is its
+acknowledgement: `ctl` prints it, and exits 1 when no world of that run answers
+within ``--timeout`` (the run does not exist, has ended, or is out of reach).
+Pausing, stepping and the rate change when ticks happen, never what they
+compute (tether_world.clock).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+from tether_bus import keys
+from tether_bus.codec import WireError, decode, pack
+from tether_bus.config import ZenohOptions, add_zenoh_arguments, open_session
+from tether_schemas.wire import CtlReply
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+OPS = ("pause", "resume", "step", "rate", "status", "stop")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Operate a distributed run: pause its clock, resume it, step N ticks then pause, set "
+        "the real-time rate (0: as fast as possible), print its status, or stop it. The run's "
+        "world acknowledges every command. Reach it with zenoh's flags, e.g. -e "
+        "tcp/HOST:PORT (the endpoint `tether run` prints), or through a router.")
+    parser.add_argument("run", metavar="RUN", help="the run id (tether run --run RUN sets it; "
+                                                   "events.jsonl's run_start names it)")
+    parser.add_argument("op", choices=OPS, help="what to do")
+    parser.add_argument("arg", nargs="?", default=None,
+                        help="step: N ticks (default 1); rate: FACTOR (>= 0); stop: REASON")
+    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                        help="seconds to wait for the world's answer (default 5)")
+    add_zenoh_arguments(parser)
+
+
+def request(op: str, arg: str | None) -> dict[str, Any]:
+    """The CtlMsg of a command line; ValueError naming what is wrong."""
+    msg: dict[str, Any] = {"kind": "ctl", "op": op}
+    if op == "step":
+        n = 1 if arg is None else _int(arg)
+        if n < 1:
+            raise ValueError(f"step N: expected a whole number >= 1, got {arg}")
+        msg["n"] = n
+    elif op == "rate":
+        if arg is None:
+            raise ValueError("rate FACTOR: give the real-time factor, e.g. 1 (0: as fast as "
+                             "possible)")
+        factor = _float(arg)
+        if not (math.isfinite(factor) and factor >= 0):
+            raise ValueError(f"rate FACTOR: expected a number >= 0, got {arg}")
+        msg["factor"] = factor
+    elif op == "stop":
+        msg["reason"] = arg or ""
+    elif arg is not None:
+        raise ValueError(f"{op} takes no argument, got {arg!r}")
+    return msg
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"step N: expected a whole number, got {text!r}") from None
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"rate FACTOR: expected a number, got {text!r}") from None
+
+
+def ask(options: ZenohOptions, run: str, msg: dict[str, Any], timeout: float) -> CtlReply | None:
+    """The world's reply to one command, or None if no world answered in time."""
+    with open_session(options) as session:
+        for reply in session.get(keys.ctl(run), payload=pack(msg), timeout=timeout):
+            if reply.ok is None:
+                raise WireError(reply.err.payload.to_bytes().decode(errors="replace"))
+            return decode(reply.ok.payload.to_bytes(), CtlReply)
+    return None
+
+
+def describe(reply: CtlReply) -> list[str]:
+    alive = ", ".join(reply.alive[:20]) + (" ..." if len(reply.alive) > 20 else "")
+    return [f"run {reply.run_id}: {reply.state} at tick {reply.tick} of {reply.ticks} "
+            f"(t = {reply.t:g} s), rate {reply.rate:g}"
+            + (" (as fast as possible)" if reply.rate == 0 else ""),
+            f"agents alive: {len(reply.alive)}" + (f" ({alive})" if alive else "")]
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        msg = request(args.op, args.arg)
+    except ValueError as exc:
+        print(f"tether ctl: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.timeout > 0:
+        print(f"tether ctl: --timeout: expected a number > 0, got {args.timeout}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        reply = ask(ZenohOptions.from_args(args), args.run, msg, args.timeout)
+    except WireError as exc:
+        print(f"tether ctl: the world of run {args.run} refused {args.op}: {exc}",
+              file=sys.stderr)
+        return EXIT_FAILED
+    if reply is None:
+        print(f"tether ctl: no world of run {args.run} answered within {args.timeout:g} s "
+              "(is the run going, and reachable with these zenoh flags?)", file=sys.stderr)
+        return EXIT_FAILED
+    if reply.message:
+        print(f"{args.op}: {reply.message}")
+    for line in describe(reply):
+        print(line)
+    return EXIT_OK if reply.ok else EXIT_FAILED

@@ -1,0 +1,138 @@
+"""`tether ctl`: an operator pauses, steps, re-rates and resumes a run through a router, the
+world acknowledges each command, and the trajectory stays the in-process one bit for bit."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from proctools import wait_until
+from runkit import ROOT, assert_made_as_asked, assert_same_trajectory, tether
+from scenkit import paper
+from test_router import Router, router  # noqa: F401 (the fixture)
+from test_security import ACL_TRACE
+
+pytestmark = [pytest.mark.e2e, pytest.mark.usefixtures("no_orphans")]
+
+
+def events(out: Path) -> list[dict[str, Any]]:
+    try:
+        return [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+    except OSError:
+        return []
+
+
+def ctl(endpoint: str, run: str, *args: str, timeout: float = 10.0,
+        ) -> subprocess.CompletedProcess[str]:
+    return tether("ctl", run, *args, "-m", "client", "-e", endpoint, "--timeout", str(timeout))
+
+
+def status(endpoint: str, run: str) -> tuple[str, int]:
+    """(state, tick) from `tether ctl RUN status`."""
+    done = ctl(endpoint, run, "status")
+    assert done.returncode == 0, done.stderr
+    words = done.stdout.splitlines()[0].split()  # run ID: STATE at tick K of N ...
+    return words[2], int(words[5])
+
+
+def test_pause_step_rate_and_resume_keep_the_trajectory(tmp_path: Path,
+                                                        router: Router) -> None:  # noqa: F811
+    doc = paper("uf_formation", 8.0, realtime=1.0)  # 80 ticks, 8 s at real time
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    run = subprocess.Popen([sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
+                            str(out), "-q", "--no-recorder", "-e", router.endpoint], cwd=ROOT,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until(lambda: any(e["kind"] == "run_start" for e in events(out))
+                   or run.poll() is not None, 60, "the run to start")
+        run_id = next(e["run_id"] for e in events(out) if e["kind"] == "run_start")
+        paused = ctl(router.endpoint, run_id, "pause")
+        assert paused.returncode == 0 and "pausing at the next tick" in paused.stdout, paused
+        wait_until(lambda: status(router.endpoint, run_id)[0] == "paused", 20, "the pause")
+        _, held = status(router.endpoint, run_id)
+        # Paused: a second later (10 ticks at real time) the clock has not moved.
+        time.sleep(1.0)  # an observation window, not synchronisation
+        assert status(router.endpoint, run_id) == ("paused", held)
+        assert ctl(router.endpoint, run_id, "step", "5").returncode == 0
+        wait_until(lambda: status(router.endpoint, run_id) == ("paused", held + 5), 20,
+                   "5 ticks stepped, then the pause again")
+        rated = ctl(router.endpoint, run_id, "rate", "0")
+        assert rated.returncode == 0 and "rate 0" in rated.stdout
+        assert ctl(router.endpoint, run_id, "resume").returncode == 0
+        assert run.wait(timeout=60) == 0, run.stderr.read() if run.stderr else ""
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    kinds = [e["kind"] for e in events(out)]
+    assert [k for k in kinds if k in ("paused", "stepped", "rate_changed", "resumed")] == [
+        "paused", "stepped", "paused", "rate_changed", "resumed"]
+    stepped = next(e for e in events(out) if e["kind"] == "stepped")
+    assert stepped["tick"] == held and stepped["ticks"] == 5
+    assert_made_as_asked(out, doc, "--no-recorder")
+    assert_same_trajectory(out, doc)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["missed_deadlines"] == 0 and metrics["status"] == "completed"
+
+
+def test_ctl_of_a_run_that_does_not_exist_fails_within_its_timeout(
+        router: Router) -> None:  # noqa: F811
+    started = time.monotonic()
+    done = ctl(router.endpoint, "no-such-run-1234", "status", timeout=2.0)
+    assert done.returncode == 1
+    assert "no world of run no-such-run-1234 answered within 2 s" in done.stderr
+    assert time.monotonic() - started < 20.0  # 2 s, plus an interpreter's start-up
+
+
+@pytest.mark.parametrize(("args", "why"), [
+    (("step", "0"), "step N: expected a whole number >= 1"),
+    (("rate", "-1"), "rate FACTOR: expected a number >= 0"),
+    (("rate",), "rate FACTOR: give the real-time factor"),
+    (("pause", "now"), "pause takes no argument"),
+])
+def test_bad_commands_exit_2(args: tuple[str, ...], why: str) -> None:
+    done = tether("ctl", "some-run", *args)
+    assert done.returncode == 2 and why in done.stderr and "Traceback" not in done.stderr
+
+
+def test_with_secure_only_the_operator_may_control_the_run(tmp_path: Path) -> None:
+    doc = paper("unicycle_rendezvous", 30.0, agents=4, realtime=1.0)
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    run = subprocess.Popen([sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
+                            str(out), "-q", "--secure", "--no-recorder"], cwd=ROOT,
+                           env=os.environ | {"RUST_LOG": ACL_TRACE}, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        wait_until(lambda: any(e["kind"] == "run_start" for e in events(out))
+                   or run.poll() is not None, 60, "the run to start")
+        run_id = next(e["run_id"] for e in events(out) if e["kind"] == "run_start")
+        secrets = out / "secrets"
+        agent = tether("ctl", run_id, "status", "-c", str(secrets / "agent-r0.json5"),
+                       "--timeout", "3")
+        assert agent.returncode == 1 and "no world of run" in agent.stderr  # refused by zenoh
+        operator = tether("ctl", run_id, "status", "-c", str(secrets / "operator.json5"))
+        assert operator.returncode == 0 and "running at tick" in operator.stdout, operator
+        stopped = tether("ctl", run_id, "stop", "enough", "-c", str(secrets / "operator.json5"))
+        assert stopped.returncode == 0 and "stopping" in stopped.stdout
+        assert run.wait(timeout=60) == 1  # stopped early: not a completed run
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "stopped" and metrics["stop_reason"] == "enough"
+    router_log = (out / "logs" / "router.log").read_text()
+    assert any("Username(agent-r0)" in x and "is unauthorized to" in x and "ctl" in x
+               for x in router_log.splitlines())
