@@ -3,6 +3,10 @@ buys, and a campaign of 10,000 short runs end to end.
 
     nice -n 10 .venv/bin/python bench/campaign.py            # all three (~3 min on 2 cores)
     nice -n 10 .venv/bin/python bench/campaign.py --quick    # smaller sizes
+    nice -n 10 .venv/bin/python bench/campaign.py --only speedup   # one part again
+
+Each part prints its figures with the 1-minute load average when it ended: on this
+2-core machine anything else running shows there, and the speedup needs it low.
 
 * ``overhead``: N short uf_formation runs (2 ticks) in one process, each parsed
   with its seed and run with ``run_inprocess`` (the bare cost), against the same
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import subprocess
 import sys
 import tempfile
@@ -29,6 +34,7 @@ from typing import Any
 import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
+PARTS = ("overhead", "speedup", "ten_thousand")
 
 
 def scenario(duration: float) -> dict[str, Any]:
@@ -99,30 +105,43 @@ def ten_thousand(n: int) -> dict[str, Any]:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true")
+    p.add_argument("--only", action="append", choices=PARTS, default=None,
+                   help="run only these parts (again, e.g. when the machine is quieter)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
+    parts = args.only or list(PARTS)
     n_short, n_long, n_big = (60, 40, 1000) if args.quick else (300, 120, 10_000)
     out: dict[str, Any] = {}
-    short = scenario(0.2)
-    b = bare(short, n_short)
-    d1, startup = on_dask(short, n_short, 1)
-    out["overhead"] = {"runs": n_short, "bare_ms": round(1e3 * b, 2),
-                       "campaign_1_worker_ms": round(1e3 * d1, 2),
-                       "overhead_ms": round(1e3 * (d1 - b), 2),
-                       "cluster_startup_s": round(startup, 2)}
-    print(json.dumps({"overhead": out["overhead"]}), flush=True)
-    long = scenario(5.0)
-    one, _ = on_dask(long, n_long, 1)
-    two, _ = on_dask(long, n_long, 2)
-    out["speedup"] = {"runs": n_long, "one_worker_ms": round(1e3 * one, 1),
-                      "two_workers_ms": round(1e3 * two, 1), "speedup": round(one / two, 2)}
-    print(json.dumps({"speedup": out["speedup"]}), flush=True)
-    out["ten_thousand"] = ten_thousand(n_big)
-    print(json.dumps({"ten_thousand": out["ten_thousand"]}), flush=True)
+    if "overhead" in parts:
+        short = scenario(0.2)
+        b = bare(short, n_short)
+        d1, startup = on_dask(short, n_short, 1)
+        out["overhead"] = {"runs": n_short, "bare_ms": round(1e3 * b, 2),
+                           "campaign_1_worker_ms": round(1e3 * d1, 2),
+                           "overhead_ms": round(1e3 * (d1 - b), 2),
+                           "cluster_startup_s": round(startup, 2)}
+        _report(out, "overhead")
+    if "speedup" in parts:
+        long = scenario(5.0)
+        one, _ = on_dask(long, n_long, 1)
+        two, _ = on_dask(long, n_long, 2)
+        out["speedup"] = {"runs": n_long, "one_worker_ms": round(1e3 * one, 1),
+                          "two_workers_ms": round(1e3 * two, 1),
+                          "speedup": round(one / two, 2)}
+        _report(out, "speedup")
+    if "ten_thousand" in parts:
+        out["ten_thousand"] = ten_thousand(n_big)
+        _report(out, "ten_thousand")
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0
 
+
+def _report(out: dict[str, Any], part: str) -> None:
+    """Print a part's figures with the 1-minute load average when it ended (2 cores: a
+    load above ~0.5 means something else was running)."""
+    out[part]["load_avg_1min"] = round(os.getloadavg()[0], 2)
+    print(json.dumps({part: out[part]}), flush=True)
 
 if __name__ == "__main__":
     sys.exit(main())

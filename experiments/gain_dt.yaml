@@ -5,7 +5,7 @@
 name: gain-dt
 scenario: ../scenarios/uf_formation.yaml
 mode: inprocess
-seeds: {first: 0, count: 10}   # 20 in the issue: set 20 and rerun, only the new seeds run
+seeds: {first: 0, count: 20}   # the issue's 20 per cell (raise it and rerun: only the new seeds run)
 grid:
   task.gain: [0.5, 1.0, 1.5, 2.0, 3.0]
   time.dt: [0.05, 0.1, 0.125, 0.2]

@@ -108,6 +108,70 @@ def test_a_bad_grid_value_exits_2_naming_the_cell_and_nothing_runs(
     assert not out.exists()
 
 
+# -- tether sweep: a one-cell campaign ----------------------------------------------------
+
+
+def test_sweep_is_checked_like_a_campaign_cell_and_exits_2_naming_the_path(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    doc = paper("uf_formation", 0.5)
+    doc["task"]["gain"] = -1.0
+    file = tmp_path / "bad.yaml"
+    file.write_text(yaml.safe_dump(doc))
+    assert tether(["sweep", str(file), "--seeds", "2"]) == 2
+    captured = capsys.readouterr()
+    assert f"{file}: task.gain: " in captured.err and "cell 0" not in captured.err
+    assert "seed" not in captured.out  # nothing ran
+
+
+def test_sweep_rows_are_the_campaign_runners_rows() -> None:
+    from tether_campaign.sweep import sweep
+
+    doc = paper("uf_formation", 0.5)
+    rows = list(sweep(doc, range(3, 5)))
+    assert [r["seed"] for r in rows] == [3, 4]
+    for r in rows:
+        run = run_one(RunSpec(cell=0, seed=r["seed"]), doc)
+        assert r["success"] == run["success"]
+        for key in ("fiedler_min", "final_error", "min_pair_distance", "connected_throughout"):
+            assert r[key] == run["metrics"][key]  # bit for bit
+
+
+def test_a_sweep_run_that_raises_is_reported_and_the_sweep_goes_on(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from tether_campaign import runner
+    from tether_campaign.sweep import _line, sweep
+
+    real = runner._run_inprocess
+
+    def flaky(spec: RunSpec, doc: dict[str, Any]) -> dict[str, Any]:
+        if spec.seed == 1:
+            raise RuntimeError("boom")
+        return real(spec, doc)
+
+    monkeypatch.setattr(runner, "_run_inprocess", flaky)
+    rows = list(sweep(paper("uf_formation", 0.3), range(3)))
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    assert "boom" in rows[1]["error"] and not rows[1]["success"]
+    assert "ERROR RuntimeError: boom" in _line(rows[1]) and "error" not in rows[2]
+
+
+@pytest.mark.e2e
+@pytest.mark.slow
+def test_sweep_on_two_dask_workers_prints_what_one_process_prints(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    file = tmp_path / "s.yaml"
+    file.write_text(yaml.safe_dump(paper("unicycle_rendezvous", 5.0)))
+    outputs = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}.json"
+        assert tether(["sweep", str(file), "--seeds", "4", "--workers", workers,
+                       "--json", str(out)]) == 0
+        outputs.append((capsys.readouterr().out, out.read_text()))
+    assert outputs[0] == outputs[1]
+    assert "success: " in outputs[0][0]
+    assert "final_heading_errors" in outputs[0][1]  # a list: kept for the sweep's JSON
+
+
 # -- on Dask ----------------------------------------------------------------------------
 
 

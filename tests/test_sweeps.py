@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from scenkit import paper
-from tether_orchestrator.sweep import seeded_variant, sweep
+from tether_campaign.sweep import seeded_variant, sweep
 from tether_schemas.loading import parse_scenario
 
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tether_campaign.sweep import sweep
 from tether_orchestrator.inprocess import run_inprocess
-from tether_orchestrator.sweep import sweep
 from tether_schemas.loading import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -239,7 +239,11 @@ def _check_starts(s: Scenario, index: dict[str, int], add: Add) -> None:
         if index.get(a.id) == i:
             pos[a.id] = p
     rc = w.sensing_radius
-    if isinstance(s.task, FormationTask):
+    if isinstance(s.task, FormationTask) and s.task.initial_graph == "connected":
+        if (len(pos) == len(s.agents) and len(index) == len(s.agents)
+                and all(math.hypot(*p) < w.workspace_radius for p in pos.values())):
+            _check_connected(s, index, add)
+    elif isinstance(s.task, FormationTask):
         for k, (a_id, b_id) in enumerate(s.task.edges):
             if a_id in pos and b_id in pos and a_id != b_id:
                 d = math.dist(pos[a_id], pos[b_id])
@@ -253,6 +257,28 @@ def _check_starts(s: Scenario, index: dict[str, int], add: Add) -> None:
           # a start outside is reported above; one at 1e308 m would overflow the k-d tree
           and all(math.hypot(*p) < w.workspace_radius for p in pos.values())):
         _check_rooted(s, s.task, index, add)
+
+
+def _check_connected(s: Scenario, index: dict[str, int], add: Add) -> None:
+    """task.initial_graph: connected: the initial proximity graph is connected.
+
+    Only called when every agent has a valid start and the ids are unique.
+    """
+    labels = proximity_components(s.starts_array()[:, :2], s.world.sensing_radius)
+    groups: dict[int, list[str]] = {}
+    for i, label in enumerate(labels.tolist()):
+        groups.setdefault(label, []).append(s.agents[i].id)
+    if len(groups) < 2:
+        return
+    first = int(labels[0])
+    for label, members in groups.items():
+        if label == first:
+            continue
+        who = f"agent {members[0]} is" if len(members) == 1 else f"agents {_names(members)} are"
+        add(Problem(f"agents[{index[members[0]]}].start",
+                    f"{who} not linked to {s.agents[0].id!r} by a chain of agents closer than "
+                    f"world.sensing_radius {s.world.sensing_radius:g} m; task.initial_graph: "
+                    "connected needs a connected initial proximity graph"))
 
 
 def _check_rooted(s: Scenario, t: RendezvousTask, index: dict[str, int], add: Add) -> None:

@@ -122,7 +122,13 @@ class _Placer:
         self.nbrs: list[list[int]] = [[] for _ in range(self.n)]
         self.informed: list[int] = []
         self.shape = np.zeros((self.n, 2))
-        if isinstance(s.task, FormationTask):
+        # initial_graph: connected grows a connected proximity graph (as a free task does),
+        # without the desired edges.
+        self.by_edges = (isinstance(s.task, FormationTask)
+                         and s.task.initial_graph == "contains_desired")
+        if isinstance(s.task, FormationTask) and not self.by_edges:
+            self.informed = [0]
+        elif isinstance(s.task, FormationTask):
             for a_id, b_id in s.task.edges:
                 self.nbrs[index[a_id]].append(index[b_id])
                 self.nbrs[index[b_id]].append(index[a_id])
@@ -146,7 +152,7 @@ class _Placer:
         self.grid = _Grid(max(self.d1, self.limit / 2))
         for i in self.placed_list:
             self.grid.add(*self.xy[i])
-        if not isinstance(self.s.task, FormationTask):
+        if not self.by_edges:
             return self._grow_rendezvous()
         self.guide = None
         if guided:
@@ -312,7 +318,7 @@ class _Placer:
                 f"cannot place {where}: agents more than collision_buffer {d1} m apart fit at "
                 f"most {int(self.capacity())} in it; enlarge placement.radius or reduce "
                 "task.collision_buffer"))])
-        if isinstance(self.s.task, FormationTask):
+        if self.by_edges:
             rules = f"every desired edge shorter than {lim} m"
         elif self.s.task.kind == "rendezvous":
             rules = f"every robot linked to an informed robot by hops shorter than {lim} m"
@@ -354,7 +360,7 @@ def resolve_starts(s: Scenario) -> Scenario:
     if len(free) > placer.capacity():
         raise placer.failure(len(free), None)
     attempts = s.placement.max_attempts
-    formation = isinstance(s.task, FormationTask)
+    formation = placer.by_edges
     # Formation attempts from `first_guided` on are guided (see the module docstring).
     first_guided = min(_UNIFORM_ATTEMPTS, attempts // 2) if formation else attempts
     best, kind_start = 0, 0  # most free agents placed by one attempt of the current kind

@@ -177,6 +177,12 @@ class FormationTask(BaseModel):
         gt=0,
         description="Converged when the sum over desired edges of the squared error is below it.",
     )
+    initial_graph: Literal["contains_desired", "connected"] = Field(
+        "contains_desired",
+        description="What the start must give: contains_desired (the paper's assumption: every "
+                    "desired edge within sensing range) or connected (a connected proximity "
+                    "graph only).",
+    )
     controller: ControllerSpec | None = _CONTROLLER_FIELD
 
 

@@ -108,7 +108,8 @@ def check_cells(base: dict[str, Any], all_cells: list[Cell], seed: int,
     docs: list[dict[str, Any]] = []
     lines: list[str] = []
     for cell in all_cells:
-        where = f"{source}: cell {cell.index} ({cell.label()})"
+        # an empty grid (one cell, tether sweep's case) is the scenario file itself
+        where = f"{source}: cell {cell.index} ({cell.label()})" if cell.values else source
         try:
             doc = cell_document(base, cell)
             docs.append(doc)

@@ -46,6 +46,9 @@ class RunSpec:
     mode: str = "inprocess"
     keep: str | None = None  # a directory for this run's files (--keep-runs)
     source: str = ""
+    # metrics.json keys kept whatever their type (a campaign's table keeps scalars only;
+    # tether sweep keeps final_heading_errors, a list)
+    lists: tuple[str, ...] = ()
 
 
 def run_one(spec: RunSpec, doc: dict[str, Any]) -> dict[str, Any]:
@@ -63,7 +66,8 @@ def run_one(spec: RunSpec, doc: dict[str, Any]) -> dict[str, Any]:
     from tether_orchestrator.sweep import succeeded
 
     scalars = {k: v for k, v in metrics.items()
-               if k not in ("seed", "status") and (v is None or isinstance(v, SCALARS))}
+               if k not in ("seed", "status")
+               and (v is None or isinstance(v, SCALARS) or k in spec.lists)}
     try:
         ok = succeeded(metrics)
     except (KeyError, TypeError):

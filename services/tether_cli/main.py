@@ -103,8 +103,8 @@ COMMANDS: dict[str, Command] = {
 MODULE_COMMANDS: dict[str, ModuleCommand] = {
     "run": ModuleCommand("run a scenario and leave a run directory",
                          "tether_orchestrator.run_cli"),
-    "sweep": ModuleCommand("run a scenario in process for many placement seeds; success rate",
-                           "tether_orchestrator.sweep"),
+    "sweep": ModuleCommand("run a scenario for many placement seeds (a one-cell campaign, in "
+                           "process); success rate", "tether_campaign.sweep"),
     "campaign": ModuleCommand("run a scenario over a parameter grid x placement seeds on Dask "
                               "(a local cluster or --scheduler); results.parquet, summary.md",
                               "tether_campaign.cli"),

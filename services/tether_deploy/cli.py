@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _plan(args: argparse.Namespace, hosts: HostsFile) -> tuple[Plan, Scenario]:
-    from tether_orchestrator.distributed import new_run_id
+    from tether_orchestrator.runid import new_run_id
     from tether_schemas.loading import load_scenario
 
     scenario = load_scenario(args.scenario)

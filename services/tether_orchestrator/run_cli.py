@@ -104,7 +104,7 @@ def _say(console: Console, text: str) -> None:
 def main(args: argparse.Namespace) -> int:
     """Exit 0 when every tick ran, 1 if the run failed, 2 on bad input, 130 on Ctrl-C."""
     from tether_agent.registry import load_checked
-    from tether_orchestrator.distributed import run_id_problem
+    from tether_orchestrator.runid import run_id_problem
 
     err = Console(stderr=True)
     if args.secure:
@@ -148,7 +148,7 @@ def main(args: argparse.Namespace) -> int:
         _say(err, str(exc))
         return EXIT_BAD_INPUT
     if external:
-        from tether_orchestrator.distributed import outside_problems
+        from tether_orchestrator.runid import outside_problems
 
         problems = outside_problems(scenario, external)
         if problems:
@@ -157,7 +157,7 @@ def main(args: argparse.Namespace) -> int:
     with ExitStack() as claims:
         try:
             if args.run is not None:  # a chosen id: no other run here may have it meanwhile
-                from tether_orchestrator.distributed import claim_run_id
+                from tether_orchestrator.runid import claim_run_id
 
                 claims.enter_context(claim_run_id(args.run))
             out = args.out or default_out(scenario.name)
