@@ -1,7 +1,7 @@
 """Campaign benchmarks (not timed tests): what Dask costs per run, what a second worker
 buys, and a campaign of 10,000 short runs end to end.
 
-    nice -n 10 .venv/bin/python bench/campaign.py            # all three (~3 min on 2 cores)
+    nice -n 10 .venv/bin/python bench/campaign.py            # all three (~2 min on 2 cores)
     nice -n 10 .venv/bin/python bench/campaign.py --quick    # smaller sizes
     nice -n 10 .venv/bin/python bench/campaign.py --only speedup   # one part again
 

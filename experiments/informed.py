@@ -25,9 +25,10 @@ import yaml
 from scipy.stats import spearmanr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import ROOT, adjacency, argmax_lowest, centralities, wilson, with_starts  # noqa: E402
+from expkit import ROOT, adjacency, argmax_lowest, centralities, wilson, with_starts
 
 RULES = ("degree", "closeness", "eigenvector", "random")
+NEAREST = "nearest the goal (not a graph rule)"
 OUT = ROOT / "experiments" / "results" / "informed"
 FIG = ROOT / "docs" / "experiments" / "informed"
 COMMAND = "nice -n 10 .venv/bin/python experiments/informed.py --seeds {n}"
@@ -68,7 +69,8 @@ def run_informed(doc: dict[str, Any], starts: list[list[float]], robot: int) -> 
     return {"robot": robot, "refused": "", "success": succeeded(m),
             "converged": bool(m.get("converged")), "convergence_time": m.get("convergence_time"),
             "connected_throughout": bool(m["connected_throughout"]),
-            "final_error": m.get("final_error"), "final_heading_error": m.get("final_heading_error")}
+            "final_error": m.get("final_error"),
+            "final_heading_error": m.get("final_heading_error")}
 
 
 def measure(seeds: int) -> list[dict[str, Any]]:
@@ -100,9 +102,11 @@ def report(rows: list[dict[str, Any]], duration: float) -> tuple[str, dict[str, 
              "|---|---|---|---|---|---|---|"]
     best = [min(_time(r, worst) for r in p["runs"]) for p in rows]
     stats: dict[str, Any] = {}
-    for rule in (*RULES, "best (oracle)"):
+    for rule in (*RULES, NEAREST, "best (oracle)"):
         if rule == "best (oracle)":
             chosen = [min(p["runs"], key=lambda r: _time(r, worst)) for p in rows]
+        elif rule == NEAREST:
+            chosen = [p["runs"][int(np.argmin(p["goal_distance"]))] for p in rows]
         else:
             chosen = [p["runs"][p["pick"][rule]] for p in rows]
         k = sum(bool(r.get("success")) for r in chosen)
@@ -111,7 +115,7 @@ def report(rows: list[dict[str, Any]], duration: float) -> tuple[str, dict[str, 
         is_best = sum(_time(r, worst) <= b + 1e-9 for r, b in zip(chosen, best, strict=True))
         excess = np.mean([_time(r, worst) - b for r, b in zip(chosen, best, strict=True)])
         q = np.percentile(times, [25, 50, 75]) if len(times) else [np.nan] * 3
-        stats[rule] = times
+        stats["nearest goal" if rule == NEAREST else rule] = times
         lines.append(f"| {rule} | {k}/{n} ({100 * k / n:.0f} %) | [{lo:.2f}, {hi:.2f}] | "
                      f"{q[1]:.1f} | {q[0]:.1f} – {q[2]:.1f} | {is_best}/{n} | {excess:.1f} |")
     # Rank correlation, per placement, of a robot's score with its convergence time.
@@ -134,7 +138,13 @@ def report(rows: list[dict[str, Any]], duration: float) -> tuple[str, dict[str, 
                      f"{int((r_ < 0).sum())} | {len(r_)} |")
     agree = sum(p["pick"]["degree"] == p["pick"]["closeness"] == p["pick"]["eigenvector"]
                 for p in rows)
-    lines += ["", f"The three centralities pick the same robot in {agree}/{n} placements."]
+    r0 = sum(p["pick"]["degree"] == 0 for p in rows)
+    complete = sum(np.ptp(p["centrality"]["degree"]) < 1e-12 for p in rows)
+    failed = [(p["seed"], r["robot"]) for p in rows for r in p["runs"] if not r.get("success")]
+    lines += ["", f"The three centralities pick the same robot in {agree}/{n} placements; "
+              f"highest degree is robot 0 in {r0}/{n} (the initial graph is complete in "
+              f"{complete}, where every rule's tie goes to robot 0). Runs that did not succeed: "
+              f"{len(failed)}/{6 * n} ((seed, informed robot): {failed})."]
     return "\n".join(lines), stats
 
 
@@ -144,7 +154,7 @@ def figure(rows: list[dict[str, Any]], stats: dict[str, Any], path: Path) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (a, b, c_ax) = plt.subplots(1, 3, figsize=(15, 4.2))
     names = list(stats)
     a.boxplot([stats[k] for k in names])
     a.set_xticks(range(1, len(names) + 1), names)
@@ -155,9 +165,13 @@ def figure(rows: list[dict[str, Any]], stats: dict[str, Any], path: Path) -> Non
         c = np.array(p["centrality"]["closeness"])
         t = np.array([r["convergence_time"] if r.get("success") else np.nan for r in p["runs"]])
         b.plot(c, t, ".", color="tab:blue", alpha=0.35)
+        c_ax.plot(p["goal_distance"], t, ".", color="tab:orange", alpha=0.35)
     b.set_xlabel("closeness centrality of the informed robot")
     b.set_ylabel("convergence time (s)")
     b.set_title("every robot of every placement")
+    c_ax.set_xlabel("informed robot's initial distance to the goal (m)")
+    c_ax.set_ylabel("convergence time (s)")
+    c_ax.set_title("every robot of every placement")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -167,11 +181,13 @@ def figure(rows: list[dict[str, Any]], stats: dict[str, Any], path: Path) -> Non
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=100, help="placements (seeds 0..N-1)")
-    ap.add_argument("--report-only", action="store_true", help="reuse runs.json")
+    ap.add_argument("--rerun", action="store_true",
+                    help="run again even if runs.json has these seeds (default: reuse it)")
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
-    if args.report_only:
-        rows = json.loads((OUT / "runs.json").read_text())
+    rows = json.loads((OUT / "runs.json").read_text()) if (OUT / "runs.json").exists() else []
+    if rows and not args.rerun and len(rows) == args.seeds:
+        print(f"reusing {OUT / 'runs.json'} ({args.seeds} seeds; --rerun to run again)")
     else:
         rows = measure(args.seeds)
         (OUT / "runs.json").write_text(json.dumps(rows))

@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import ROOT, wilson  # noqa: E402
+from expkit import ROOT, wilson
 
 OUT = ROOT / "experiments" / "results" / "initial-graph"
 FIG = ROOT / "docs" / "experiments" / "initial-graph"
@@ -125,15 +125,19 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
 
     conn = [r for r in rows if r["mode"] == "connected"]
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for ok, colour, label in ((True, "tab:green", "success"), (False, "tab:red", "failure")):
+    for ok, colour, label in ((True, "tab:green", "connected: success"),
+                              (False, "tab:red", "connected: failure")):
         rs = [r for r in conn if r["success"] == ok]
         ax.semilogy([r["missing_at_start"] for r in rs],
                     [max(r["final_error"], 1e-12) for r in rs], "o", color=colour, alpha=0.6,
                     label=label)
+    base = [r for r in rows if r["mode"] == "contains_desired"]
+    ax.semilogy([r["missing_at_start"] for r in base], [max(r["final_error"], 1e-12) for r in base],
+                "x", color="tab:blue", alpha=0.6, label="contains_desired (baseline)")
     ax.axhline(1e-3, color="grey", lw=0.8, ls="--", label="tolerance")
     ax.set_xlabel("desired edges out of sensing range at the start")
     ax.set_ylabel("final formation error")
-    ax.set_title("uf_formation, initial_graph: connected")
+    ax.set_title("uf_formation: final error against the initial graph")
     ax.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -144,11 +148,13 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=100, help="placements (seeds 0..N-1)")
-    ap.add_argument("--report-only", action="store_true", help="reuse runs.json")
+    ap.add_argument("--rerun", action="store_true",
+                    help="run again even if runs.json has these seeds (default: reuse it)")
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
-    if args.report_only:
-        rows = json.loads((OUT / "runs.json").read_text())
+    rows = json.loads((OUT / "runs.json").read_text()) if (OUT / "runs.json").exists() else []
+    if rows and not args.rerun and len({r["seed"] for r in rows}) == args.seeds:
+        print(f"reusing {OUT / 'runs.json'} ({args.seeds} seeds; --rerun to run again)")
     else:
         doc = yaml.safe_load((ROOT / "scenarios" / "uf_formation.yaml").read_text())
         rows = []

@@ -4,6 +4,10 @@
 
 Each campaign runs into experiments/results/NAME (resumable: a second call runs
 nothing and only rewrites the page); the figures are copied to docs/experiments/.
+Experiments 3 and 4 choose per placement (the informed robot from the initial graph;
+`task.initial_graph`), which a campaign's grid cannot express: they are the scripts
+experiments/informed.py and experiments/initial_graph.py, run from here too (each
+reuses its experiments/results/NAME/runs.json when it has the seeds).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 CAMPAIGNS = {"gain-dt": "gain_dt.yaml", "faults": "faults.yaml"}
+SCRIPTS = {"informed": "informed.py", "initial-graph": "initial_graph.py"}
 LAMBDA_MAX = 6.77  # the desired graph's largest Laplacian eigenvalue (uf_formation.yaml)
 
 
@@ -53,9 +58,9 @@ def main() -> int:
     from tether_campaign.store import read_table
 
     p = argparse.ArgumentParser(description="run the experiments, write docs/experiments.md")
-    p.add_argument("--only", action="append", choices=list(CAMPAIGNS), default=None,
+    p.add_argument("--only", action="append", choices=[*CAMPAIGNS, *SCRIPTS], default=None,
                    help="run only these campaigns (the others' sections say so)")
-    only = p.parse_args().only or list(CAMPAIGNS)
+    only = p.parse_args().only or [*CAMPAIGNS, *SCRIPTS]
     docs = ROOT / "docs" / "experiments"
     missing = ("*Not measured in the last run of experiments/make.py (run it without "
                "--only).*")
@@ -79,6 +84,12 @@ def main() -> int:
     page = page.replace("{gain_dt_boundary}", "\n".join(boundary(rows)) if rows else missing)
     rows, table, figures = sections["faults"]
     page = page.replace("{faults_table}", table).replace("{faults_figures}", figures)
+    for name, script in SCRIPTS.items():
+        text = missing
+        if name in only:
+            subprocess.run([sys.executable, str(ROOT / "experiments" / script)], check=True)
+            text = (ROOT / "experiments" / "results" / name / "section.md").read_text()
+        page = page.replace("{" + name.replace("-", "_") + "_section}", text)
     (ROOT / "docs" / "experiments.md").write_text(page)
     print(f"wrote {ROOT / 'docs' / 'experiments.md'}")
     return 0

@@ -131,7 +131,9 @@ def _campaign(file: Path, args: argparse.Namespace, err: Console) -> int:
         err.print(f"{file}: nothing was run", markup=False)
         return EXIT_BAD_INPUT
     manifest: dict[str, Any] = {
-        "name": campaign.name, "scenario": str(scenario_path), "mode": campaign.mode,
+        # As the user would type it here: a report made elsewhere names no local folder.
+        "name": campaign.name, "scenario": os.path.normpath(os.path.relpath(scenario_path)),
+        "mode": campaign.mode,
         "seeds": campaign.seeds.model_dump(), "grid": campaign.grid,
         "cells": [c.values for c in all_cells],
         "fingerprint": fingerprint(campaign, base),
