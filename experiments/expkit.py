@@ -2,25 +2,40 @@
 
 from __future__ import annotations
 
-import math
+import argparse
+import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
+from tether_campaign.report import wilson
+
+__all__ = ["ROOT", "adjacency", "argmax_lowest", "centralities", "runs", "wilson", "with_starts"]
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of k successes out of n."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
+def runs(out: Path, doc: str, measure: Callable[[int], list[dict[str, Any]]],
+         ) -> list[dict[str, Any]]:
+    """An experiment's rows: its runs.json if that holds the seeds asked for (and no
+    --rerun), else ``measure(seeds)``, kept in runs.json. ``doc``: the script's --help."""
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=100, help="placements (seeds 0..N-1)")
+    ap.add_argument("--rerun", action="store_true",
+                    help="run again even if runs.json has these seeds (default: reuse it)")
+    args = ap.parse_args()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "runs.json"
+    rows: list[dict[str, Any]] = json.loads(path.read_text()) if path.exists() else []
+    if rows and not args.rerun and {r["seed"] for r in rows} == set(range(args.seeds)):
+        print(f"reusing {path} ({args.seeds} seeds; --rerun to run again)")
+        return rows
+    rows = measure(args.seeds)
+    path.write_text(json.dumps(rows))
+    return rows
 
 
 def adjacency(xy: np.ndarray, radius: float) -> np.ndarray:

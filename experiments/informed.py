@@ -14,8 +14,6 @@ docs/experiments/informed/informed.png.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -25,7 +23,7 @@ import yaml
 from scipy.stats import spearmanr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from expkit import ROOT, adjacency, argmax_lowest, centralities, wilson, with_starts
+from expkit import ROOT, adjacency, argmax_lowest, centralities, runs, wilson, with_starts
 
 RULES = ("degree", "closeness", "eigenvector", "random")
 NEAREST = "nearest the goal (not a graph rule)"
@@ -179,18 +177,7 @@ def figure(rows: list[dict[str, Any]], stats: dict[str, Any], path: Path) -> Non
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=100, help="placements (seeds 0..N-1)")
-    ap.add_argument("--rerun", action="store_true",
-                    help="run again even if runs.json has these seeds (default: reuse it)")
-    args = ap.parse_args()
-    OUT.mkdir(parents=True, exist_ok=True)
-    rows = json.loads((OUT / "runs.json").read_text()) if (OUT / "runs.json").exists() else []
-    if rows and not args.rerun and len(rows) == args.seeds:
-        print(f"reusing {OUT / 'runs.json'} ({args.seeds} seeds; --rerun to run again)")
-    else:
-        rows = measure(args.seeds)
-        (OUT / "runs.json").write_text(json.dumps(rows))
+    rows = runs(OUT, __doc__ or "", measure)
     doc = yaml.safe_load((ROOT / "scenarios" / "unicycle_rendezvous.yaml").read_text())
     text, stats = report(rows, float(doc["time"]["duration"]))
     figure(rows, stats, FIG / "informed.png")

@@ -13,9 +13,7 @@ docs/experiments/initial-graph/initial_graph.png.
 
 from __future__ import annotations
 
-import argparse
 import copy
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,7 +22,7 @@ import numpy as np
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from expkit import ROOT, wilson
+from expkit import ROOT, runs, wilson
 
 OUT = ROOT / "experiments" / "results" / "initial-graph"
 FIG = ROOT / "docs" / "experiments" / "initial-graph"
@@ -145,24 +143,18 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
+def measure(seeds: int) -> list[dict[str, Any]]:
+    doc = yaml.safe_load((ROOT / "scenarios" / "uf_formation.yaml").read_text())
+    rows = []
+    for mode in MODES:
+        for seed in range(seeds):
+            rows.append(run(doc, seed, mode))
+            print(mode, seed, outcome(rows[-1]), flush=True)
+    return rows
+
+
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=100, help="placements (seeds 0..N-1)")
-    ap.add_argument("--rerun", action="store_true",
-                    help="run again even if runs.json has these seeds (default: reuse it)")
-    args = ap.parse_args()
-    OUT.mkdir(parents=True, exist_ok=True)
-    rows = json.loads((OUT / "runs.json").read_text()) if (OUT / "runs.json").exists() else []
-    if rows and not args.rerun and len({r["seed"] for r in rows}) == args.seeds:
-        print(f"reusing {OUT / 'runs.json'} ({args.seeds} seeds; --rerun to run again)")
-    else:
-        doc = yaml.safe_load((ROOT / "scenarios" / "uf_formation.yaml").read_text())
-        rows = []
-        for mode in MODES:
-            for seed in range(args.seeds):
-                rows.append(run(doc, seed, mode))
-                print(mode, seed, outcome(rows[-1]), flush=True)
-        (OUT / "runs.json").write_text(json.dumps(rows))
+    rows = runs(OUT, __doc__ or "", measure)
     figure(rows, FIG / "initial_graph.png")
     n = len({r["seed"] for r in rows})
     section = (f"```sh\n{COMMAND.format(n=n)}\n```\n\n{report(rows)}\n\n"
