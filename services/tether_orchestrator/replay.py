@@ -42,7 +42,7 @@ from tether_agent.registry import Choice, choices
 from tether_agent.team import CONTROLLER_ERROR, INVALID_COMMAND, Team
 from tether_core.controllers import Command
 from tether_core.errors import ScenarioError, TetherError
-from tether_core.reading import SensorReading
+from tether_core.reading import BatchReading, SensorReading
 from tether_schemas.loading import load_scenario, parse_scenario
 from tether_world.faults import FaultPlan, TickFaults
 from tether_world.simulation import Simulation
@@ -198,11 +198,11 @@ class SensorReplay:
         self.next += 1
         faults = self.plan.at(tick)
         batch = self.sensor.read_batch(tick, tick * self.dt, pose)
-        if self.plan.transparent:  # as the world: the plain readings, only ours converted
-            return faults, {k: batch.rows(k, k + 1).readings(self.agent_ids)[0]
+        readings = self.plan.of_state(batch, self.agent_ids, faults)  # as the world does
+        if isinstance(readings, BatchReading):  # only ours converted
+            return faults, {k: readings.rows(k, k + 1).readings(self.agent_ids)[0]
                             for k in agents}
-        everyone = self.plan.readings(batch.readings(self.agent_ids), faults)
-        return faults, {k: everyone[k] for k in agents}
+        return faults, {k: readings[k] for k in agents}
 
 
 # -- replaying and comparing ------------------------------------------------------------

@@ -14,18 +14,21 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tether_core.controllers import Command
-from tether_core.reading import SensorReading
+from tether_core.reading import BatchReading, SensorReading
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
 
 Event = dict[str, Any]
+# A tick's readings: the sensor's batch as it is, or (noise, delays) one per agent.
+Readings = BatchReading | list[SensorReading]
 _DROP_STREAM, _NOISE_STREAM = 0xD509, 0x5E45
 
 
@@ -84,6 +87,15 @@ class FaultPlan:
                 target.add(self.index[f.agent])
                 self._count(f"{f.channel}_dropped")
         return out
+
+    def of_state(self, batch: BatchReading, agent_ids: Sequence[str],
+                 faults: TickFaults) -> Readings:
+        """What the agents' sensors give of one state (``batch``: the sensor's plain
+        readings of it): the batch as it is when the plan is transparent, else every
+        reading with noise and delays. Once per tick, in order (the world, and replay)."""
+        if self.transparent:
+            return batch
+        return self.readings(batch.readings(agent_ids), faults)
 
     def readings(self, readings: list[SensorReading], faults: TickFaults) -> list[SensorReading]:
         """Noise on every reading, then the delays (from the noisy history)."""

@@ -23,16 +23,13 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from tether_core.controllers import Command
-from tether_core.reading import BatchReading, SensorReading
 from tether_world.clock import Clock
-from tether_world.faults import FaultPlan, TickFaults, assemble, miss_event
+from tether_world.faults import FaultPlan, Readings, TickFaults, assemble, miss_event
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
 
 if TYPE_CHECKING:
     from tether_world.rundir import RunDirectory
 
-# A tick's readings: the sensor's batch as it is, or (noise, delays) one per agent.
-Readings = BatchReading | list[SensorReading]
 # A tick's commands: by agent index (some may be missing), or every agent's as arrays
 # (control (n, 2), phi (n,)) when all answered at once.
 Answers = dict[int, Command] | tuple[np.ndarray, np.ndarray]
@@ -191,11 +188,7 @@ class LockStep:
         self.faults = faults = self.plan.at(sim.tick)
         for event in faults.events:
             self.emit(event)
-        if self.plan.transparent:
-            readings: Readings = sim.read_batch()
-        else:
-            readings = self.plan.readings(sim.readings(), faults)
-        self.agents.send(readings, faults)
+        self.agents.send(self.plan.of_state(sim.read_batch(), sim.agent_ids, faults), faults)
 
     def _report_failure(self, k: int, why: str, error: str) -> None:
         """An event for an agent that answered without a command: every invalid command
