@@ -13,6 +13,11 @@ milliseconds, so the spurious deaths came in about half of the runs. The
 tests hold that window open (SIGSTOP the world) until every agent process
 has exited and the orchestrator has reaped it, which is what a world slow to
 close (a large run, a loaded machine) does, so that they fail every time.
+
+A SIGSTOP can land while the world is still sending its run_stop to the agents
+(peers, each on its own link): those would wait for a run_stop that never comes
+(seen once in CI). So the client, as it stops the world, repeats the run_stop
+it got, through the router, which is never stopped.
 """
 
 from __future__ import annotations
@@ -63,7 +68,7 @@ class Outside:
         self.events: list[dict[str, Any]] = []
         self.stopped = threading.Event()
         self.flushed = threading.Event()
-        self.on_stop: Callable[[], None] = lambda: None
+        self.on_stop: Callable[[zenoh.Sample], None] = lambda sample: None
         self.on_tick: Callable[[int], None] = lambda tick: None
         self.subscribers = [
             self.session.declare_subscriber("tether/*/world/events", self._on_event),
@@ -74,9 +79,9 @@ class Outside:
     def _on_event(self, sample: zenoh.Sample) -> None:
         event = msgpack.unpackb(sample.payload.to_bytes())
         self.events.append(event)
-        if event.get("kind") == "run_stop":
-            self.on_stop()
-            self.stopped.set()
+        if event.get("kind") == "run_stop" and not self.stopped.is_set():
+            self.stopped.set()  # first: our own repeat of it comes back to us
+            self.on_stop(sample)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         self.on_tick(int(msgpack.unpackb(sample.payload.to_bytes())["tick"]))
@@ -176,7 +181,12 @@ def test_a_completed_run_publishes_no_agent_death(tmp_path: Path, router: Router
                                                   outside: Outside) -> None:
     doc = paper("uf_formation", DURATION_S)  # 20 agent processes
     run, world = start(tmp_path, doc, router.endpoint)
-    outside.on_stop = lambda: signal_if_there(world, signal.SIGSTOP)
+
+    def hold(sample: zenoh.Sample) -> None:
+        signal_if_there(world, signal.SIGSTOP)
+        outside.session.put(sample.key_expr, sample.payload)  # see the module's docstring
+
+    outside.on_stop = hold
     try:
         assert outside.stopped.wait(DEADLINE_S), "no run_stop on the bus"
         assert_held(world)
