@@ -191,10 +191,35 @@ def sensing(spec: dict[str, Any]) -> dict[str, Any]:
         finally:
             s.DENSE_MAX = saved
 
-    out = {"tree_ms": best(False)}
+    out = {"tree_ms": best(False), "lists_ms": _kept_lists_ms(spec)}
     if spec["n"] <= spec.get("dense_max", 3000):
         out["all_pairs_ms"] = best(True)
     return out
+
+
+def _kept_lists_ms(spec: dict[str, Any]) -> float:
+    """The same per state of a run (the formation law moving the agents), as the world
+    does it: kept neighbour lists, searched again when the agents have moved (the
+    integration included, ~2% of it)."""
+    import numpy as np
+
+    from tether_agent.team import Team
+    from tether_schemas.loading import parse_scenario
+    from tether_world.simulation import Simulation
+
+    sim = Simulation(parse_scenario(scenario_doc(spec)))
+    team = Team(sim.scenario, range(sim.n))
+    spent, ticks = 0.0, sim.ticks
+    for _ in range(ticks):
+        commands = team.answer(sim.read_batch()).commands
+        if isinstance(commands, dict):  # a small team, answered agent by agent
+            commands = (np.array([commands[k].control for k in range(sim.n)]),
+                        np.array([commands[k].phi for k in range(sim.n)]))
+        t0 = time.perf_counter()
+        sim.advance(*commands)
+        sim.read_batch()
+        spent += time.perf_counter() - t0
+    return spent / ticks * 1e3
 
 
 KINDS = {"run": tether_run, "bare": bare, "sensing": sensing}

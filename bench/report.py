@@ -31,7 +31,8 @@ def markdown(results: dict[str, Any]) -> str:
     lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB, Linux "
              f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
              f"{results['when']}; `{results['command']}`.", ""]
-    lines += _uf(results) + _scale(results) + _big(results) + _sensing(results)
+    lines += _targets(results) + _uf(results) + _scale(results) + _big(results)
+    lines += _sensing(results)
     lines += _memory(results) + _equality(results)
     return "\n".join(lines) + "\n"
 
@@ -47,6 +48,46 @@ def _equality(results: dict[str, Any]) -> list[str]:
     return [f"**Equality**: {len(equal)} of {len(checked)} distributed runs (N = "
             f"{', '.join(map(str, sizes))}; both wire modes) gave the in-process trajectory "
             "bit for bit" + (f"; differ: {', '.join(differ)}" if differ else "") + ".", ""]
+
+
+def _targets(results: dict[str, Any]) -> list[str]:
+    """Issue 16's targets, each a figure of this run against its reference in this run."""
+    sizes = sorted({r["spec"]["n"] for r in results["rows"] if r["group"] == "scale"})
+    big = sorted({r["spec"]["n"] for r in results["rows"] if r["group"] == "big"})
+    rows: list[tuple[str, float | None, float | None, float]] = []
+    if sizes:
+        n = sizes[-1]
+        f = {"group": "scale", "n": n, "wire": "per-host"}
+        form = _rate(_find(results, kind="run", mode="distributed", task="formation",
+                           recorder=True, **f))
+        bare = _rate(_find(results, kind="bare", task="formation", **f))
+        rows.append((f"{n} agents, {results['hosts']} hosts, per-host wire: vs its bare loop",
+                     form, bare, 0.25))
+        for every in (None, 10):
+            ren = _rate(_find(results, kind="run", mode="distributed", task="rendezvous",
+                              fiedler_every=every, **f))
+            rows.append((f"{n} rendezvous unicycles, per-host wire: vs the {n}-agent formation"
+                         + (" (lambda_2 every 10th tick)" if every else ""), ren, form, 0.8))
+    for n in big:
+        for every, want in ((1, 20.0), (10, 40.0)):
+            rate = _rate(_find(results, "big", kind="run", mode="inprocess", n=n,
+                               fiedler_every=every))
+            rows.append((f"{n} agents in process, lambda_2 every "
+                         + ("tick" if every == 1 else f"{every}th tick") + ": ticks/s",
+                         rate, None, want))
+    uf = _rate(_find(results, "uf", kind="run", mode="distributed", recorder=None))
+    uf_bare = _rate(_find(results, "uf", kind="bare", recorder=None))
+    rows.append(("uf_formation, 20 agent processes: vs its bare loop", uf, uf_bare, 0.6))
+    lines = ["**Targets** (issue 16; each figure against its reference in this same run):", "",
+             "| figure | value | target | met |", "|---|---|---|---|"]
+    for label, value, reference, target in rows:
+        figure = value if reference is None else (value / reference if value and reference
+                                                  else None)
+        met = "—" if figure is None else ("yes" if figure >= target else "no")
+        shown = _fmt(figure) if reference is None else _ratio(value, reference)
+        wanted = f"≥ {target:g}" + ("" if reference is None else "×")
+        lines.append(f"| {label} | {shown} | {wanted} | {met} |")
+    return [*lines, ""]
 
 
 def _uf(results: dict[str, Any]) -> list[str]:
@@ -88,7 +129,7 @@ def _scale(results: dict[str, Any]) -> list[str]:
         ph_bare = _rate(_find(results, kind="bare", wire="per-host", **f))
         inproc = _rate(_find(results, kind="run", mode="inprocess", **f))
         r = {"group": "scale", "n": n, "task": "rendezvous"}
-        rph = _rate(_find(results, kind="run", mode="distributed", **r))
+        rph = _rate(_find(results, kind="run", mode="distributed", fiedler_every=None, **r))
         rin = _rate(_find(results, kind="run", mode="inprocess", **r))
         lines.append(f"| {n} | {_fmt(pa)} | {_ratio(pa, pa_bare)} | {_fmt(ph)} | "
                      f"{_ratio(ph, ph_bare)} | {_ratio(ph, pa)} | {_fmt(inproc)} | {_fmt(rph)} | "
@@ -126,10 +167,11 @@ def _big(results: dict[str, Any]) -> list[str]:
 def _sensing(results: dict[str, Any]) -> list[str]:
     rows = sorted((r for r in results["rows"] if r["group"] == "sensing" and "error" not in r),
                   key=lambda r: r["spec"]["n"])
-    lines = ["**World sensing per tick** (neighbour pairs + every reading, best of 5):", "",
-             "| N | k-d tree (ms) | all pairs (ms) |", "|---|---|---|"]
-    lines += [f"| {r['spec']['n']} | {r['tree_ms']:.3g} | {_fmt(r.get('all_pairs_ms'))} |"
-              for r in rows]
+    lines = ["**World sensing per tick** (neighbour pairs + every reading; from nothing best "
+             "of 5, and as the world does it, kept lists, mean over the states of a run):", "",
+             "| N | kept lists (ms) | k-d tree (ms) | all pairs (ms) |", "|---|---|---|---|"]
+    lines += [f"| {r['spec']['n']} | {_fmt(r.get('lists_ms'))} | {r['tree_ms']:.3g} | "
+              f"{_fmt(r.get('all_pairs_ms'))} |" for r in rows]
     return [*lines, ""]
 
 

@@ -5,8 +5,10 @@
   the grid shrunk to 0.95 with a seeded N(0, 0.03 m) jitter, so the start
   holds the desired graph, is connected and collision-free; obstacles sit at
   every seventh cell centre.
-* ``rendezvous(n)``: unicycles on a 1.0 m grid with random headings, the
-  first one informed, the goal at the grid's centre.
+* ``rendezvous(n)``: unicycles on a 0.9 m grid with a seeded N(0, 0.02 m)
+  jitter and random headings, the first one informed, the goal at the grid's
+  centre. (On a 1.0 m grid robots two cells apart sit at exactly R_s, where
+  the connectivity barrier is zero: no follower would ever move.)
 
 Both keep R_s = 2 m, so each agent sees about a dozen neighbours whatever N is,
 and the workspace grows with the grid.
@@ -57,10 +59,10 @@ def formation(n: int, duration: float = 2.0, seed: int = 0) -> dict[str, Any]:
 
 
 def rendezvous(n: int, duration: float = 2.0, seed: int = 0) -> dict[str, Any]:
-    xy = _grid(n, 1.0)
     ids = _ids(n)
     rng = np.random.default_rng(seed)
     theta = rng.uniform(-math.pi, math.pi, n)
+    xy = _grid(n, 0.9) + rng.normal(0.0, 0.02, (n, 2))
     extent = float(np.abs(xy).max())
     return {
         "name": f"grid_rendezvous_{n}",

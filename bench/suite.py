@@ -97,6 +97,11 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         steps.append(("scale", {"kind": "run", "mode": "inprocess", **ren}))
     if sizes:  # the recorder's cost at the largest size, per-host wire
         n = sizes[-1]
+        # The rendezvous graph changes every tick (the formation's hardly): lambda_2's
+        # share of the gap between them, with it every 10th tick.
+        steps.append(("scale", {"kind": "run", "mode": "distributed", "per_process": -(-n // hosts),
+                                "wire": "per-host", "recorder": True, "task": "rendezvous",
+                                "n": n, "duration": duration_for(n), "fiedler_every": 10}))
         steps.append(("scale", {"kind": "run", "mode": "distributed", "task": "formation", "n": n,
                                 "duration": duration_for(n), "per_process": -(-n // hosts),
                                 "wire": "per-host"}))
@@ -112,7 +117,7 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
                               "fiedler_every": 10}))
     for n in ([30, 100, 300] if quick else [100, 300, 1000, 3000, 10000]):
         steps.append(("sensing", {"kind": "sensing", "task": "formation", "n": n,
-                                  "duration": 1.0}))
+                                  "duration": 2.0}))
     long_run = {"task": "formation", "n": 20, "duration": 20.0 if quick else 300.0}
     steps.append(("memory", {"kind": "run", "mode": "distributed", **long_run,
                              "recorder": True}))

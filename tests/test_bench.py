@@ -32,11 +32,11 @@ def test_measurements_and_report(tmp_path: Path) -> None:
     assert bare["rate"] > 0 and run["rate"] > 0 and inproc["rate"] > 0
     assert run["ticks"] == 10 and run["connected"] is True
     assert {"world", "recorder", "host-a0-a3"} <= set(run["peak_mb"])
-    assert sensing["tree_ms"] > 0 and sensing["all_pairs_ms"] > 0
+    assert sensing["tree_ms"] > 0 and sensing["all_pairs_ms"] > 0 and sensing["lists_ms"] > 0
     results = {"machine": machine(), "hosts": 3, "quick": True, "command": "test",
                "when": "now", "rows": rows}
     table = markdown(results)
-    assert "| 12 |" in table and "Machine:" in table
+    assert "| 12 |" in table and "Machine:" in table and "**Targets**" in table
     plot(results, tmp_path / "rate.png")
     assert (tmp_path / "rate.png").stat().st_size > 1000
 
@@ -47,3 +47,5 @@ def test_the_plan_covers_every_figure() -> None:
     assert groups == {"uf", "scale", "big", "sensing", "memory"}
     per_host = [s for g, s in steps if s.get("wire") == "per-host" and s.get("n") == 1000]
     assert all(s["per_process"] == 250 for s in per_host)
+    # lambda_2's share of the rendezvous gap: the same run with it every 10th tick
+    assert any(s.get("task") == "rendezvous" and s.get("fiedler_every") == 10 for s in per_host)

@@ -9,7 +9,8 @@ import pytest
 
 from tether_core.dynamics import euler_step
 from tether_core.geometry import wrap_angle, wrap_angles
-from tether_core.metrics import convergence_time, fiedler_value, is_connected
+from tether_core.graph import fiedler_value, is_connected
+from tether_core.metrics import convergence_time
 from tether_core.sensing import SensorModel
 
 

@@ -9,7 +9,7 @@ informed) and run tether_core's laws, which are written on plain floats.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, cast
 
 import numpy as np
 from pydantic import Field
@@ -19,6 +19,7 @@ from tether_core.controllers import SMALL_BATCH, FormationController, Rendezvous
 from tether_core.formation import FormationParams
 from tether_core.formation_batch import FormationBatch
 from tether_core.rendezvous import RendezvousParams
+from tether_core.rendezvous_batch import RendezvousBatch
 
 
 class _PaperLaw(Controller):
@@ -102,6 +103,57 @@ class Rendezvous(_PaperLaw):
         super().__init__(agent, params)
         self.law: RendezvousController = RendezvousController(
             rendezvous_params(agent, params.heading_mode))
+        # The batch law this robot belongs to, and whether it (not self.law) holds the
+        # robot's memory, theta_d of its last tick: one of the two has it at any time.
+        self._batch: RendezvousBatch | None = None
+        self._held = False
+
+    def step(self, reading: Reading) -> Command:
+        self._reclaim()
+        return super().step(reading)
+
+    def _reclaim(self) -> None:
+        """Take the robot's memory back from its batch law, to step on its own."""
+        if self._held:
+            assert self._batch is not None
+            self.law.memory = self._batch.memory(self.agent.index)
+            self._held = False
+
+    @classmethod
+    def step_batch(cls, controllers: Sequence[Controller],
+                   batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
+        """Vectorised over the robots, bit for bit the scalar law tick after tick (numpy's
+        per-call cost outweighs what that saves below SMALL_BATCH robots). Each robot's
+        memory moves between its scalar law and the batch law as it is stepped by one or
+        the other."""
+        members = cast("Sequence[Rendezvous]", controllers)
+        law = _rendezvous_batch(members, batch) if len(batch) >= SMALL_BATCH else None
+        if law is None:
+            for c in members:
+                c._reclaim()
+            return super().step_batch(controllers, batch)
+        for c in members:
+            if not c._held:
+                law.remember(c.agent.index, c.law.memory)
+                c._held = True
+        return law.control(batch.readings)
+
+
+def _rendezvous_batch(members: Sequence[Rendezvous], batch: Batch) -> RendezvousBatch | None:
+    """The batch law of these robots, known to each of them. It serves any subset of its
+    robots (a tick on which some got no reading), so it is built again only for robots it
+    does not know; None if the robots do not share the law's constants."""
+    rows = batch.readings.agents
+    law = members[0]._batch
+    if law is None or not np.all(np.isin(rows, law.agents)):
+        try:
+            law = RendezvousBatch.build([c.law.params for c in members], rows.tolist())
+        except ValueError:
+            return None
+        for c in members:
+            c._reclaim()  # from the law it belonged to
+            c._batch = law
+    return law
 
 
 # One pass over the formation's edges serves every agent of a run (10,000 agents would

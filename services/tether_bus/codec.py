@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any, TypeVar
 
 import msgpack
+import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from tether_core.errors import TetherError
@@ -27,8 +28,48 @@ class WireError(TetherError):
     """A payload that is not a valid message of the expected kind."""
 
 
-def pack(message: dict[str, Any]) -> bytes:
+def pack(message: Any) -> bytes:
     return msgpack.packb(message, use_bin_type=True)
+
+
+def pack_arrays(message: dict[str, Any]) -> bytes:
+    """:func:`pack` of ``message`` with its numpy values as lists, the same bytes, but the
+    1-D and 2-D float arrays written straight from their memory: no Python float per
+    value (a 10,000-agent state holds 50,000 of them)."""
+    parts = [_header(len(message), 0x80, b"\xde", b"\xdf")]
+    for key, value in message.items():
+        parts.append(pack(key))
+        parts.append(_float_array(value) if isinstance(value, np.ndarray) else pack(value))
+    return b"".join(parts)
+
+
+def _header(n: int, fix: int, two: bytes, four: bytes) -> bytes:
+    """A msgpack map or array header for ``n`` items (fix form below 16)."""
+    if n < 16:
+        return bytes([fix | n])
+    return two + n.to_bytes(2, "big") if n < 1 << 16 else four + n.to_bytes(4, "big")
+
+
+def _array_header(n: int) -> bytes:
+    return _header(n, 0x90, b"\xdc", b"\xdd")
+
+
+def _float_array(a: np.ndarray) -> bytes:
+    """msgpack of ``a.tolist()``: each value a float 64 (0xcb, then big-endian)."""
+    if a.ndim not in (1, 2) or a.dtype != np.float64 or a.shape[-1] == 0:
+        return pack(a.tolist())
+    rows, width = (1, len(a)) if a.ndim == 1 else a.shape
+    cells = np.empty((rows, width, 9), dtype=np.uint8)
+    cells[:, :, 0] = 0xCB
+    cells[:, :, 1:] = np.ascontiguousarray(a, dtype=">f8").reshape(rows, width, 1).view(
+        np.uint8)
+    if a.ndim == 1:
+        return _array_header(width) + cells.tobytes()
+    row = np.frombuffer(_array_header(width), dtype=np.uint8)
+    out = np.empty((rows, len(row) + 9 * width), dtype=np.uint8)
+    out[:, :len(row)] = row
+    out[:, len(row):] = cells.reshape(rows, 9 * width)
+    return _array_header(rows) + out.tobytes()
 
 
 def unpack(payload: bytes) -> Any:

@@ -1,10 +1,11 @@
 """Run metrics from the true state: connectivity, distances, errors (pure numpy/scipy).
 
 Per tick: the Fiedler value lambda_2 of the proximity graph's Laplacian
-(d <= R_s, the same pairs the sensor sees), whether the graph is connected,
-the minimum pair, obstacle and boundary distances, the task error (formation:
-sum over desired edges of |q_i - q_j - c_ij|^2; rendezvous: max |p_i - p*|)
-and, for rendezvous, the largest heading error |theta_i - theta*|.
+(d <= R_s, the same pairs the sensor sees) and whether the graph is connected
+(both in tether_core.graph), the minimum pair, obstacle and boundary distances,
+the task error (formation: sum over desired edges of |q_i - q_j - c_ij|^2;
+rendezvous: max |p_i - p*|) and, for rendezvous, the largest heading error
+|theta_i - theta*|.
 """
 
 from __future__ import annotations
@@ -13,63 +14,10 @@ from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from tether_core.geometry import FloatArray, norms, wrap_angles
 from tether_core.sensing import DENSE_MAX, upper_pairs
-
-# Up to this many agents a dense eigensolve is cheapest; above it, a sparse
-# shift-invert Lanczos on the Laplacian (O(edges) per iteration, not O(N^3)).
-DENSE_FIEDLER_MAX = 64
-
-
-def fiedler_value(n: int, pi: np.ndarray, pj: np.ndarray) -> float:
-    """lambda_2 of the Laplacian of the graph with directed pairs (pi, pj) listed both ways."""
-    if n < 2:
-        return 0.0
-    if n <= DENSE_FIEDLER_MAX:
-        lap = np.zeros((n, n))
-        lap[pi, pj] = -1.0
-        lap[np.arange(n), np.arange(n)] = -lap.sum(axis=1)
-        return float(np.linalg.eigvalsh(lap)[1])
-    if not is_connected(n, pi, pj):
-        return 0.0  # exact: lambda_2 = 0 iff the graph is disconnected
-    from scipy.sparse import diags, identity
-    from scipy.sparse.linalg import LinearOperator, eigsh, splu
-
-    adj = coo_matrix((np.ones(len(pi)), (pi, pj)), shape=(n, n)).tocsc()
-    lap = diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
-    # Shift-invert about -s: the two largest eigenvalues of (L + sI)^-1 are 1/s (the
-    # constant vector) and 1/(lambda_2 + s). A symmetric minimum-degree ordering makes
-    # the factorisation ~2x cheaper than SuperLU's default; a fixed start vector keeps
-    # the iteration (and so the last bits) reproducible.
-    shift = 1e-3
-    lu = splu((lap + shift * identity(n)).tocsc(), permc_spec="MMD_AT_PLUS_A",
-              options={"SymmetricMode": True})
-    inverse = LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
-    values = eigsh(inverse, k=2, which="LM", v0=np.linspace(1.0, 2.0, n),
-                   return_eigenvectors=False)
-    return float(np.sort(1.0 / values)[1] - shift)
-
-
-def is_connected(n: int, pi: np.ndarray, pj: np.ndarray) -> bool:
-    """Whether the graph is connected, by its components (exact, unlike lambda_2 > 0 in floats)."""
-    if n < 2:
-        return True
-    if n <= DENSE_FIEDLER_MAX:
-        # Reachability by repeated squaring: log2(n) small matrix products.
-        reach = np.eye(n)
-        reach[pi, pj] = 1.0
-        while True:
-            grown = ((reach @ reach) > 0).astype(np.float64)
-            if np.array_equal(grown, reach):
-                return bool(reach[0].all())
-            reach = grown
-    graph = coo_matrix((np.ones(len(pi)), (pi, pj)), shape=(n, n))
-    count, _ = connected_components(graph, directed=False)
-    return bool(count == 1)
 
 
 def min_pair_distance(positions: FloatArray) -> float:

@@ -57,7 +57,7 @@ def close_pairs_with_distance(positions: FloatArray, radius: float,
 
         found = cKDTree(positions).query_pairs(radius * (1.0 + _TREE_SLACK), output_type="ndarray")
         i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
-    d = norms(positions[j] - positions[i])
+    d = norms(np.take(positions, j, axis=0) - np.take(positions, i, axis=0))
     keep = d <= radius
     return i[keep], j[keep], d[keep]
 
@@ -105,10 +105,13 @@ class SensorModel:
         return self.read_batch(tick, t, pose, pairs).readings(self.agent_ids)
 
     def read_batch(self, tick: int, t: float, pose: FloatArray, pairs: Pairs | None = None,
-                   obstacles: Pairs | None = None) -> BatchReading:
+                   obstacles: Pairs | None = None, neighbor_rel: FloatArray | None = None,
+                   obstacle_rel: FloatArray | None = None) -> BatchReading:
         """The same readings as :meth:`read`, as one batch of flat arrays.
 
-        ``obstacles`` may pass in :meth:`obstacle_pairs` of the same state.
+        ``obstacles`` may pass in :meth:`obstacle_pairs` of the same state, and
+        ``neighbor_rel``, ``obstacle_rel`` the relative positions of the given pairs
+        (p_j - p_i, o_k - p_i), computed with them.
         """
         positions = np.ascontiguousarray(pose[:, :2])
         n = len(positions)
@@ -119,10 +122,12 @@ class SensorModel:
         return BatchReading(
             tick=tick, t=t, agents=np.arange(n, dtype=np.intp),
             starts=np.searchsorted(pi, everyone).astype(np.intp), neighbor=pj.astype(np.intp),
-            neighbor_rel=positions[pj] - positions[pi],
+            neighbor_rel=(np.take(positions, pj, axis=0) - np.take(positions, pi, axis=0)
+                          if neighbor_rel is None else neighbor_rel),
             neighbor_heading=self._relative_headings(pose, pi, pj),
             obstacle_starts=np.searchsorted(agent, everyone).astype(np.intp),
-            obstacle_rel=self.obstacles[k] - positions[agent],
+            obstacle_rel=(np.take(self.obstacles, k, axis=0) - np.take(positions, agent, axis=0)
+                          if obstacle_rel is None else obstacle_rel),
             boundary=self._boundary_vectors(positions),
             heading=np.array(pose[:, 2], dtype=np.float64),
             informed=informed,

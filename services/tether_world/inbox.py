@@ -7,6 +7,10 @@ that tick) and either fills the agent's slot or counts the drop. An agent that
 answers without a command (its controller failed) has answered: the world
 does not wait for it. The world thread waits in :meth:`wait` until
 every slot is full, the deadline passes, or a stop is requested.
+
+The slots are arrays (control (n, 2), phi (n,)), so that a host's batched answer
+goes in as one slice and a tick whose every agent answered leaves as the arrays
+themselves (:meth:`wait_answers`), with no object per agent on the way.
 """
 
 from __future__ import annotations
@@ -14,6 +18,8 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter
+
+import numpy as np
 
 from tether_bus import keys
 from tether_bus.agentwire import NoCommand, answer_of
@@ -35,7 +41,9 @@ class CommandInbox:
         self.hosts = hosts or {}  # per-host wire: host id -> its agents' indices
         self._cond = threading.Condition()
         self._tick = -1
-        self._slots: dict[int, Command] = {}
+        self._control = np.zeros((len(agent_ids), 2))  # the slots, one row per agent
+        self._phi = np.zeros(len(agent_ids))
+        self._got = np.zeros(len(agent_ids), dtype=bool)
         # Agents that answered the tick without a command: (reason, error).
         self._failed: dict[int, tuple[str, str]] = {}
         self._ignore: set[int] = set()
@@ -57,7 +65,7 @@ class CommandInbox:
         """
         with self._cond:
             self._tick = tick
-            self._slots = {}
+            self._got[:] = False
             self._failed = {}
             self._ignore = ignore or set()
             self._dead -= self._revived
@@ -104,10 +112,29 @@ class CommandInbox:
             self._drop(key, "not_its_agent")
             return
         with self._cond:
-            for k, c, p in zip(rows, control.tolist(), phi.tolist(), strict=True):
-                self._accept_locked(key, k, Command(msg.tick, (c[0], c[1]), p))
+            if not self._take_block_locked(msg.tick, agents, control, phi):
+                for k, c, p in zip(rows, control.tolist(), phi.tolist(), strict=True):
+                    self._accept_locked(key, k, Command(msg.tick, (c[0], c[1]), p))
             for k, reason, error in failed:
                 self._accept_locked(key, k, (msg.tick, reason, error))
+
+    def _take_block_locked(self, tick: int, agents: np.ndarray, control: np.ndarray,
+                           phi: np.ndarray) -> bool:
+        """A host's commands in one slice, when every one of them is taken (the usual
+        case); False, taking none, when any is to be dropped: then one by one, counted."""
+        if tick != self._tick or not len(agents) or self._got[agents].any():
+            return False
+        rows = agents.tolist()
+        if len(set(rows)) != len(rows) or not self._ignore.isdisjoint(rows) or any(
+                k in self._failed for k in rows):
+            return False
+        self._control[agents] = control
+        self._phi[agents] = phi
+        self._got[agents] = True
+        self._pending.difference_update(rows)
+        if not self._pending:
+            self._cond.notify_all()
+        return True
 
     def _accept_locked(self, key: str, idx: int, answer: Command | NoCommand) -> None:
         tick = answer.tick if isinstance(answer, Command) else answer[0]
@@ -116,11 +143,13 @@ class CommandInbox:
             self._drop_locked(key, reason)
         elif idx in self._ignore:
             self._drop_locked(key, "fault_injected")
-        elif idx in self._slots or idx in self._failed:
+        elif self._got[idx] or idx in self._failed:
             self._drop_locked(key, "duplicate")
         else:
             if isinstance(answer, Command):
-                self._slots[idx] = answer
+                self._control[idx] = answer.control
+                self._phi[idx] = answer.phi
+                self._got[idx] = True
             else:
                 self._failed[idx] = (answer[1], answer[2])
             self._pending.discard(idx)
@@ -163,13 +192,28 @@ class CommandInbox:
 
     def wait(self, timeout: float) -> dict[int, Command]:
         """The commands in hand when all came, the deadline passed, or a stop was asked."""
+        answers = self.wait_answers(timeout)
+        if isinstance(answers, dict):
+            return answers
+        return {k: Command(self._tick, (c[0], c[1]), p)
+                for k, (c, p) in enumerate(zip(answers[0].tolist(), answers[1].tolist(),
+                                               strict=True))}
+
+    def wait_answers(self, timeout: float) -> dict[int, Command] | tuple[np.ndarray, np.ndarray]:
+        """As :meth:`wait`; when every agent sent a command, the arrays (control (n, 2),
+        phi (n,)) in agent order instead (the lock-step loop's fast path)."""
         end = time.monotonic() + timeout
         with self._cond:
             while not self._complete() and self._stop is None:
                 left = end - time.monotonic()
                 if left <= 0 or not self._cond.wait(left):
                     break
-            return dict(self._slots)
+            if self._got.all():
+                return self._control.copy(), self._phi.copy()
+            rows = np.flatnonzero(self._got)
+            return {k: Command(self._tick, (c[0], c[1]), p) for k, c, p in zip(
+                rows.tolist(), self._control[rows].tolist(), self._phi[rows].tolist(),
+                strict=True)}
 
     def _complete(self) -> bool:
         """Every agent that can answer has (lock held)."""

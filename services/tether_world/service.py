@@ -17,19 +17,20 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from tether_bus import keys
 from tether_bus.agentwire import sensor_message, sensor_payloads
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import WireError, decode, pack, pack_arrays
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import host_sensor_message
-from tether_core.controllers import Command
 from tether_core.reading import BatchReading, from_readings
 from tether_schemas.wire import ControlMsg, CtlMsg, EventMsg
 from tether_world.clock import Clock
 from tether_world.faults import TickFaults
 from tether_world.history import History
 from tether_world.inbox import CommandInbox
-from tether_world.lockstep import LockStep, Readings
+from tether_world.lockstep import Answers, LockStep, Readings
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation
 
@@ -42,16 +43,27 @@ HostGroup = tuple[str, int, int]  # host id, first agent index, end index
 
 def state_message(sim: Simulation) -> dict[str, Any]:
     """State k with the commands that led to it and its metrics row."""
+    return {k: v.tolist() if isinstance(v, np.ndarray) else v
+            for k, v in _state_fields(sim).items()}
+
+
+def state_payload(sim: Simulation) -> bytes:
+    """``pack(state_message(sim))``, the same bytes, with the arrays packed straight."""
+    return pack_arrays(_state_fields(sim))
+
+
+def _state_fields(sim: Simulation) -> dict[str, Any]:
     rows = sim.series.rows
     metrics = {k: (v[-1] if math.isfinite(v[-1]) else None) for k, v in rows.items()}
+    empty = np.zeros(0)
     return {
         "kind": "state",
         "tick": sim.tick,
         "t": sim.t,
         "agent_ids": list(sim.agent_ids),
-        "pose": sim.pose.tolist(),
-        "control": sim.controls[-1].tolist() if sim.controls else [],
-        "phi": sim.phis[-1].tolist() if sim.phis else [],
+        "pose": sim.pose,
+        "control": sim.controls[-1] if sim.controls else empty,
+        "phi": sim.phis[-1] if sim.phis else empty,
         "metrics": metrics,
     }
 
@@ -196,7 +208,7 @@ class World:
         return self._start.wait(timeout) and self.inbox.stop_reason is None
 
     def publish_state(self, sim: Simulation) -> None:
-        self.state_pub.put(pack(state_message(sim)))
+        self.state_pub.put(state_payload(sim))
 
     # -- lockstep.Agents ------------------------------------------------------------------
     def send(self, readings: Readings, faults: TickFaults) -> None:
@@ -230,8 +242,8 @@ class World:
                 share = share.without(cut)
             pub.put(pack(host_sensor_message(share)))
 
-    def gather(self, faults: TickFaults) -> dict[int, Command]:
-        return self.inbox.wait(self.deadline)
+    def gather(self, faults: TickFaults) -> Answers:
+        return self.inbox.wait_answers(self.deadline)
 
     def stop_reason(self) -> str | None:
         return self.inbox.stop_reason

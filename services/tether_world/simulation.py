@@ -19,15 +19,15 @@ import numpy as np
 from tether_core.dynamics import euler_step
 from tether_core.errors import SimulationError
 from tether_core.geometry import FloatArray, norms
+from tether_core.graph import GraphMetrics
 from tether_core.metrics import (
     MetricSeries,
     TaskError,
-    fiedler_value,
-    is_connected,
     min_obstacle_distance,
     min_pair_distance,
     summarize,
 )
+from tether_core.neighbours import NeighbourLists
 from tether_core.reading import BatchReading, SensorReading
 from tether_core.sensing import SensorModel
 
@@ -78,6 +78,7 @@ class Simulation:
             obstacles=np.array(scenario.world.obstacles, dtype=np.float64).reshape(-1, 2),
             informed=tuple(a in informed for a in self.agent_ids),
         )
+        self.neighbours = NeighbourLists(self.sensor)
         self.unicycle = np.array([a.dynamics == "unicycle" for a in scenario.agents])
         self.dt = scenario.time.dt
         self.ticks = scenario.time.ticks
@@ -89,6 +90,7 @@ class Simulation:
         self.phis: deque[FloatArray] = deque(maxlen=keep)
         self.task_error = task_error_for(scenario)
         self.series = MetricSeries()
+        self.graph = GraphMetrics(self.n)
         self._scan()
         self.watched = self._watched_edges()
         self.edge_up = np.ones(len(self.watched), dtype=bool)
@@ -114,8 +116,11 @@ class Simulation:
 
     def read_batch(self) -> BatchReading:
         """The same readings as one batch of flat arrays (for batched controllers)."""
+        found = self._found
         return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=self._pairs,
-                                      obstacles=self._obstacle_pairs)
+                                      obstacles=self._obstacle_pairs,
+                                      neighbor_rel=found.neighbor_rel,
+                                      obstacle_rel=found.obstacle_rel)
 
     def step(self, control: FloatArray, phi: FloatArray | None = None) -> list[Event]:
         """Apply tick k's commands (N, 2) in agent order; return the events of state k+1."""
@@ -146,8 +151,9 @@ class Simulation:
     def _scan(self) -> None:
         """Who sees whom, and which obstacles, in the current state (once per state)."""
         positions = np.ascontiguousarray(self.pose[:, :2])
-        self._pairs, self._nearest = self.sensor.scan(positions)
-        self._obstacle_pairs = self.sensor.obstacle_pairs(positions)
+        self._found = found = self.neighbours.scan(positions)
+        self._pairs, self._nearest, self._obstacle_pairs = (found.pairs, found.nearest,
+                                                            found.obstacles)
 
 
     def _watched_edges(self) -> np.ndarray:
@@ -174,9 +180,9 @@ class Simulation:
         self.edge_up = up
         self.broken_ever |= ~up
         heading = self.task_error.heading_errors(self.pose)
-        connected = is_connected(self.n, pi, pj)
+        connected = self.graph.connected(pi, pj)
         if self.tick % self.scenario.metrics.fiedler_every == 0:
-            fiedler = fiedler_value(self.n, pi, pj) if connected else 0.0
+            fiedler = self.graph.fiedler(pi, pj)
         else:
             fiedler = float("nan")
         self.series.append(
