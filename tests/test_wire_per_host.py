@@ -115,7 +115,8 @@ def test_the_world_takes_a_host_command_only_for_its_own_agents() -> None:
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("task,n,per", [("formation", 40, 10), ("rendezvous", 12, 5)])
+# Hosts of 24 rendezvous robots (SMALL_BATCH) run the batch law, as the in-process run does.
+@pytest.mark.parametrize("task,n,per", [("formation", 40, 10), ("rendezvous", 48, 24)])
 def test_per_host_equals_inprocess(tmp_path: Path, task: str, n: int, per: int) -> None:
     doc = (formation if task == "formation" else rendezvous)(n, duration=3.0)
     out = run_document(doc, tmp_path, "--agents-per-process", str(per), "--wire", "per-host",
