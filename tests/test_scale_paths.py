@@ -4,7 +4,8 @@
 * a host's commands taken as one slice, against one agent at a time;
 * lambda_2 and connectivity kept for an unchanged graph, and warm-started for a
   changed one, against computing them from nothing;
-* the sensor's pairs from kept candidates, against a search from nothing.
+* the sensor's pairs from kept candidates, against a search from nothing;
+* an agent's paper law stepped on the sensor's reading, against the public Reading.
 """
 
 from __future__ import annotations
@@ -19,18 +20,24 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import tether_core.graph as graph_module
+from tether_agent.api import Command, Reading
+from tether_agent.laws import Formation
+from tether_agent.team import Team
 from tether_bus.codec import pack, pack_arrays
 from tether_bus.hostwire import host_command_message
+from tether_core.controllers import Command as CoreCommand
 from tether_core.graph import GraphMetrics, fiedler_value, is_connected
 from tether_core.neighbours import NeighbourLists
 from tether_core.sensing import SensorModel
-from tether_schemas.loading import parse_scenario
+from tether_schemas.loading import load_scenario, parse_scenario
 from tether_world.inbox import CommandInbox
 from tether_world.service import state_message, state_payload
 from tether_world.simulation import Simulation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 from scenarios import formation, rendezvous
+
+ROOT = Path(__file__).resolve().parent.parent
 
 FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
@@ -187,3 +194,32 @@ def test_lists_that_are_never_searched_again_would_miss_pairs() -> None:
     lists.margin = 1e9  # never stale
     positions = positions + rng.normal(0.0, 0.5, (n, 2))
     assert len(lists.scan(positions).pairs[0]) < len(sensor.scan(positions)[0][0])
+
+
+class OwnStep(Formation):
+    """A paper law with a step of its own: that step is what the team must call."""
+
+    def step(self, reading: Reading) -> Command:
+        return Command(control=(1.0, -1.0))
+
+
+def test_an_agent_steps_the_paper_law_on_its_own_reading_unless_step_is_overridden(
+) -> None:
+    """The team hands the paper's laws the sensor's reading as it is (no public Reading
+    in between): the same command as through step(Reading); a subclass's own step wins."""
+    scenario = load_scenario(ROOT / "scenarios" / "uf_formation.yaml")
+    sim = Simulation(scenario)
+    readings = sim.readings()
+    team = Team(scenario, range(sim.n))
+    reference = Team(scenario, range(sim.n))
+    for k, reading in enumerate(readings):
+        got = team.answer_one(k, reading)
+        law = reference.controllers[k]
+        want = law.step(Reading.of(reading))
+        assert isinstance(got, CoreCommand)
+        assert got.control == want.control and got.phi == want.phi
+    assert Formation._plain and not OwnStep._plain
+    mine = OwnStep(team.controllers[0].agent, Formation.Params())
+    team.controllers[0] = mine
+    got = team.answer_one(0, readings[0])
+    assert isinstance(got, CoreCommand) and got.control == (1.0, -1.0)

@@ -18,6 +18,7 @@ from tether_agent.api import AgentInfo, Batch, Command, Controller, Params, Read
 from tether_core.controllers import SMALL_BATCH, FormationController, RendezvousController
 from tether_core.formation import FormationParams
 from tether_core.formation_batch import FormationBatch
+from tether_core.reading import SensorReading
 from tether_core.rendezvous import RendezvousParams
 from tether_core.rendezvous_batch import RendezvousBatch
 
@@ -27,9 +28,20 @@ class _PaperLaw(Controller):
     :class:`Reading` (the same floats, converted once for the whole batch)."""
 
     law: FormationController | RendezvousController
+    # Whether tether_agent.team may call _step_plain: not for a subclass with its own step.
+    _plain: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._plain = cls.step is _PaperLaw.step
 
     def step(self, reading: Reading) -> Command:
-        c = self.law.step(reading.sensor_reading())
+        return self._step_plain(reading.sensor_reading())
+
+    def _step_plain(self, reading: SensorReading) -> Command:
+        """:meth:`step` on the sensor's own reading (tether_agent.team takes this way
+        for the paper's laws: the public Reading's arrays would go back to floats)."""
+        c = self.law.step(reading)
         return Command(c.control, c.phi)
 
     @classmethod
@@ -108,9 +120,9 @@ class Rendezvous(_PaperLaw):
         self._batch: RendezvousBatch | None = None
         self._held = False
 
-    def step(self, reading: Reading) -> Command:
+    def _step_plain(self, reading: SensorReading) -> Command:
         self._reclaim()
-        return super().step(reading)
+        return super()._step_plain(reading)
 
     def _reclaim(self) -> None:
         """Take the robot's memory back from its batch law, to step on its own."""

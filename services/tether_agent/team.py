@@ -75,7 +75,10 @@ class Team:
         """Agent k's answer to its reading of this tick."""
         controller = self.controllers[k]
         try:
-            command = controller.step(Reading.of(reading))
+            if getattr(controller, "_plain", False):  # the paper's laws (laws.py)
+                command = controller._step_plain(reading)  # type: ignore[attr-defined]
+            else:
+                command = controller.step(Reading.of(reading))
         except Exception as exc:
             return self._error(k, exc)
         return self._checked(k, reading.tick, command)
