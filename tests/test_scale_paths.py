@@ -143,6 +143,24 @@ def test_lambda_2_along_a_walk_agrees_with_solving_each_graph_from_nothing() -> 
     assert graph.computed > 20 and graph.factorised <= 4  # the factorisation is reused
 
 
+def test_lambda_2_after_a_partition_heals_is_that_of_the_healed_graph() -> None:
+    """Two grids joined by one row's pairs, then cut apart, then joined by another row:
+    the joined graph's Fiedler vector is the cut between them, far from the grids'
+    own modes; its value is the one solved from nothing."""
+    side = np.stack(np.meshgrid(np.arange(15.0), np.arange(15.0)), axis=-1).reshape(-1, 2)
+    n = 2 * len(side)
+    sensor = SensorModel(tuple(f"a{k}" for k in range(n)), 80.0, 1.5, np.zeros((0, 2)),
+                         (False,) * n)
+    graph = GraphMetrics(n)
+    for gap, row in ((15.6, 3.0), (40.0, 3.0), (15.6, 11.0)):
+        other = side + np.array([gap, 0.0])
+        other[other[:, 1] == row, 0] -= 0.4  # one row reaches across the gap
+        (pi, pj), _ = sensor.scan(np.concatenate([side, other]))
+        value = graph.fiedler(pi, pj)
+        want = fiedler_value(n, pi, pj)
+        assert abs(value - want) <= 1e-10 * max(want, 1e-300), (gap, value, want)
+
+
 def test_a_warm_solve_that_does_not_converge_is_done_from_nothing(
         monkeypatch: pytest.MonkeyPatch) -> None:
     sim = Simulation(parse_scenario(formation(300)))

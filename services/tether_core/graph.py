@@ -139,6 +139,10 @@ class GraphMetrics:
         self._graph = (pi.copy(), pj.copy())
         self._connected = is_connected(self.n, pi, pj)
         self._fiedler = None
+        if not self._connected:
+            # Reconnected, the graph's lowest modes need not be near the old ones (its
+            # Fiedler vector becomes the cut between the parts): start afresh then.
+            self._block = None
 
     def _lambda_2(self, pi: np.ndarray, pj: np.ndarray) -> float:
         if self.n <= DENSE_FIEDLER_MAX:
