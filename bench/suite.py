@@ -1,7 +1,7 @@
 """Tether's benchmark suite: every figure of the README's results table, in one run.
 
     python bench/suite.py                 # the full suite (about 3 min on 2 cores)
-    python bench/suite.py --repeat 3 --out bench/results   # the README's table (8.5 min)
+    python bench/suite.py --repeat 3 --out bench/results   # the README's table (9 min)
     python bench/suite.py --quick         # small sizes, a smoke test (~1 min)
 
 Measures, on the machine it runs on, each figure in a fresh process:
