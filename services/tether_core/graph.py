@@ -104,7 +104,7 @@ class GraphMetrics:
       that does not converge is done again from nothing (:func:`fiedler_value`).
 
     Up to DENSE_FIEDLER_MAX agents the dense solve is exact and cheap: it is used
-    as it is. Above, lambda_2 agrees with :func:`fiedler_value` to ~1e-10
+    as it is. Above, lambda_2 agrees with :func:`fiedler_value` to ~1e-13
     (relative) and its last bits depend on the graphs before it (the warm start):
     the run computes the same graphs in the same order in either mode, so both
     modes log the same bits.
