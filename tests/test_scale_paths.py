@@ -42,6 +42,13 @@ ROOT = Path(__file__).resolve().parent.parent
 FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+def sensor_of(n: int, workspace: float = 40.0, radius: float = 2.0,
+              obstacles: np.ndarray | None = None) -> SensorModel:
+    """The sensor of ``n`` uninformed agents a0, a1, ..."""
+    return SensorModel(tuple(f"a{k}" for k in range(n)), workspace, radius,
+                       np.zeros((0, 2)) if obstacles is None else obstacles, (False,) * n)
+
+
 @given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=2, min_side=0,
                                                max_side=20), elements=FLOATS))
 def test_arrays_pack_as_their_lists(a: np.ndarray) -> None:
@@ -114,7 +121,7 @@ def one_edge_less(pi: np.ndarray, pj: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def test_lambda_2_of_an_unchanged_graph_is_kept_and_of_a_changed_one_computed() -> None:
     sim = Simulation(parse_scenario(formation(300)))
     graph = GraphMetrics(sim.n)
-    pi, pj = sim._pairs
+    pi, pj = sim._found.pairs
     first = graph.fiedler(pi, pj)
     assert abs(first - fiedler_value(sim.n, pi, pj)) <= 1e-12 * first
     assert graph.connected(pi, pj)
@@ -131,8 +138,7 @@ def test_lambda_2_along_a_walk_agrees_with_solving_each_graph_from_nothing() -> 
     """400 agents in a random walk: their graph changes by a few pairs a state."""
     rng = np.random.default_rng(5)
     n = 400
-    sensor = SensorModel(tuple(f"a{k}" for k in range(n)), 40.0, 2.0, np.zeros((0, 2)),
-                         (False,) * n)
+    sensor = sensor_of(n)
     graph = GraphMetrics(n)
     positions = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0)), axis=-1).reshape(n, 2) * 0.8
     for _ in range(40):
@@ -149,8 +155,7 @@ def test_lambda_2_after_a_partition_heals_is_that_of_the_healed_graph() -> None:
     own modes; its value is the one solved from nothing."""
     side = np.stack(np.meshgrid(np.arange(15.0), np.arange(15.0)), axis=-1).reshape(-1, 2)
     n = 2 * len(side)
-    sensor = SensorModel(tuple(f"a{k}" for k in range(n)), 80.0, 1.5, np.zeros((0, 2)),
-                         (False,) * n)
+    sensor = sensor_of(n, workspace=80.0, radius=1.5)
     graph = GraphMetrics(n)
     for gap, row in ((15.6, 3.0), (40.0, 3.0), (15.6, 11.0)):
         other = side + np.array([gap, 0.0])
@@ -166,7 +171,8 @@ def test_a_warm_solve_that_does_not_converge_is_done_from_nothing(
     sim = Simulation(parse_scenario(formation(300)))
     monkeypatch.setattr(graph_module, "MAX_ITERATIONS", 1)
     graph = GraphMetrics(sim.n)
-    assert graph.fiedler(*sim._pairs) == fiedler_value(sim.n, *sim._pairs)  # the same bits
+    pairs = sim._found.pairs
+    assert graph.fiedler(*pairs) == fiedler_value(sim.n, *pairs)  # the same bits
     assert graph.factorised == 2  # tried twice, then solved from nothing
 
 
@@ -176,8 +182,7 @@ def test_neighbour_lists_find_the_sensors_pairs_state_after_state() -> None:
     nearest distance and the obstacle pairs are the sensor's own, bit for bit."""
     rng = np.random.default_rng(3)
     n = 400
-    sensor = SensorModel(tuple(f"a{k}" for k in range(n)), 40.0, 2.0,
-                         rng.uniform(-15.0, 15.0, (300, 2)), (False,) * n)
+    sensor = sensor_of(n, obstacles=rng.uniform(-15.0, 15.0, (300, 2)))
     lists = NeighbourLists(sensor)
     positions = rng.uniform(-15.0, 15.0, (n, 2))
     for step in range(60):
@@ -204,8 +209,7 @@ def test_lists_that_are_never_searched_again_would_miss_pairs() -> None:
     """The test above can fail: lists kept however far the agents move lose pairs."""
     rng = np.random.default_rng(4)
     n = 400
-    sensor = SensorModel(tuple(f"a{k}" for k in range(n)), 40.0, 2.0, np.zeros((0, 2)),
-                         (False,) * n)
+    sensor = sensor_of(n)
     lists = NeighbourLists(sensor)
     positions = rng.uniform(-15.0, 15.0, (n, 2))
     lists.scan(positions)

@@ -135,15 +135,21 @@ class FormationBatch:
             _collision(do[on], self.delta1))
         rows, cols, v, gx, gy = (np.concatenate(x) for x in zip(*parts, strict=True))
         order = np.lexsort((cols, rows))  # each row's factors in the scalar law's order
-        rows, v, gx, gy = rows[order], v[order], gx[order], gy[order]
-        count = np.bincount(rows, minlength=n)
-        first = np.zeros(n + 1, dtype=np.intp)
-        np.cumsum(count, out=first[1:])
-        place = np.arange(len(rows)) - first[rows]
-        w = max(1, int(count.max(initial=0)))
-        value, fx, fy = np.ones((n, w)), np.zeros((n, w)), np.zeros((n, w))
-        value[rows, place], fx[rows, place], fy[rows, place] = v, gx, gy
-        return value, fx, fy
+        return _padded(rows[order], n, v[order], gx[order], gy[order])
+
+
+def _padded(rows: np.ndarray, n: int, v: np.ndarray, gx: np.ndarray, gy: np.ndarray,
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Factors (value, gradient) listed by row, ``rows`` ascending, as (n, w) arrays: row
+    r's in its first columns in the order given, the rest exact (1, 0, 0)."""
+    count = np.bincount(rows, minlength=n)
+    first = np.zeros(n + 1, dtype=np.intp)
+    np.cumsum(count, out=first[1:])
+    place = np.arange(len(rows)) - first[rows]
+    w = max(1, int(count.max(initial=0)))
+    value, fx, fy = np.ones((n, w)), np.zeros((n, w)), np.zeros((n, w))
+    value[rows, place], fx[rows, place], fy[rows, place] = v, gx, gy
+    return value, fx, fy
 
 
 def _collision(d: np.ndarray, delta1: float) -> tuple[np.ndarray, np.ndarray]:

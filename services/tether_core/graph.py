@@ -134,9 +134,10 @@ class GraphMetrics:
 
     def _see(self, pi: np.ndarray, pj: np.ndarray) -> None:
         last = self._graph
-        if last is not None and np.array_equal(pi, last[0]) and np.array_equal(pj, last[1]):
-            return
-        self._graph = (pi.copy(), pj.copy())
+        if last is not None and ((pi is last[0] and pj is last[1]) or (
+                np.array_equal(pi, last[0]) and np.array_equal(pj, last[1]))):
+            return  # the same arrays again (connected, then fiedler), or the same graph
+        self._graph = (pi, pj)  # the sensor's, never written to
         self._connected = is_connected(self.n, pi, pj)
         self._fiedler = None
         if not self._connected:

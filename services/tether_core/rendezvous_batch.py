@@ -34,6 +34,7 @@ from tether_core.formation_batch import (
     _collision,
     _connectivity,
     _distance_factor,
+    _padded,
     _pow,
     _product_with_gradient,
 )
@@ -254,15 +255,7 @@ class RendezvousBatch:
         b, slope = _connectivity(d[near], self.radius, self.delta2)
         keep = near[b < 1.0]
         v, vx, vy = _distance_factor(b[b < 1.0], slope[b < 1.0], vec[keep], d[keep])
-        rows = row[keep]
-        count = np.bincount(rows, minlength=m)
-        first = np.zeros(m + 1, dtype=np.intp)
-        np.cumsum(count, out=first[1:])
-        place = np.arange(len(rows)) - first[rows]
-        w = max(1, int(count.max(initial=0)))
-        value, fx, fy = np.ones((m, w)), np.zeros((m, w)), np.zeros((m, w))
-        value[rows, place], fx[rows, place], fy[rows, place] = v, vx, vy
-        return value, fx, fy
+        return _padded(row[keep], m, v, vx, vy)
 
     @staticmethod
     def _blend(theta_d: np.ndarray, distance: np.ndarray, scale: float,

@@ -112,19 +112,19 @@ class CommandInbox:
             self._drop(key, "not_its_agent")
             return
         with self._cond:
-            if not self._take_block_locked(msg.tick, agents, control, phi):
+            if not self._take_block_locked(msg.tick, agents, rows, control, phi):
                 for k, c, p in zip(rows, control.tolist(), phi.tolist(), strict=True):
                     self._accept_locked(key, k, Command(msg.tick, (c[0], c[1]), p))
             for k, reason, error in failed:
                 self._accept_locked(key, k, (msg.tick, reason, error))
 
-    def _take_block_locked(self, tick: int, agents: np.ndarray, control: np.ndarray,
-                           phi: np.ndarray) -> bool:
-        """A host's commands in one slice, when every one of them is taken (the usual
-        case); False, taking none, when any is to be dropped: then one by one, counted."""
-        if tick != self._tick or not len(agents) or self._got[agents].any():
+    def _take_block_locked(self, tick: int, agents: np.ndarray, rows: list[int],
+                           control: np.ndarray, phi: np.ndarray) -> bool:
+        """A host's commands (``rows``: ``agents`` as a list) in one slice, when every one
+        of them is taken (the usual case); False, taking none, when any is to be dropped:
+        then one by one, counted."""
+        if tick != self._tick or not rows or self._got[agents].any():
             return False
-        rows = agents.tolist()
         if len(set(rows)) != len(rows) or not self._ignore.isdisjoint(rows) or any(
                 k in self._failed for k in rows):
             return False
@@ -192,28 +192,31 @@ class CommandInbox:
 
     def wait(self, timeout: float) -> dict[int, Command]:
         """The commands in hand when all came, the deadline passed, or a stop was asked."""
-        answers = self.wait_answers(timeout)
-        if isinstance(answers, dict):
-            return answers
-        return {k: Command(self._tick, (c[0], c[1]), p)
-                for k, (c, p) in enumerate(zip(answers[0].tolist(), answers[1].tolist(),
-                                               strict=True))}
+        with self._cond:
+            self._wait_locked(timeout)
+            return self._commands_locked()
 
     def wait_answers(self, timeout: float) -> dict[int, Command] | tuple[np.ndarray, np.ndarray]:
         """As :meth:`wait`; when every agent sent a command, the arrays (control (n, 2),
         phi (n,)) in agent order instead (the lock-step loop's fast path)."""
-        end = time.monotonic() + timeout
         with self._cond:
-            while not self._complete() and self._stop is None:
-                left = end - time.monotonic()
-                if left <= 0 or not self._cond.wait(left):
-                    break
+            self._wait_locked(timeout)
             if self._got.all():
                 return self._control.copy(), self._phi.copy()
-            rows = np.flatnonzero(self._got)
-            return {k: Command(self._tick, (c[0], c[1]), p) for k, c, p in zip(
-                rows.tolist(), self._control[rows].tolist(), self._phi[rows].tolist(),
-                strict=True)}
+            return self._commands_locked()
+
+    def _wait_locked(self, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not self._complete() and self._stop is None:
+            left = end - time.monotonic()
+            if left <= 0 or not self._cond.wait(left):
+                break
+
+    def _commands_locked(self) -> dict[int, Command]:
+        rows = np.flatnonzero(self._got)
+        return {k: Command(self._tick, (c[0], c[1]), p) for k, c, p in zip(
+            rows.tolist(), self._control[rows].tolist(), self._phi[rows].tolist(),
+            strict=True)}
 
     def _complete(self) -> bool:
         """Every agent that can answer has (lock held)."""

@@ -117,8 +117,8 @@ class Simulation:
     def read_batch(self) -> BatchReading:
         """The same readings as one batch of flat arrays (for batched controllers)."""
         found = self._found
-        return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=self._pairs,
-                                      obstacles=self._obstacle_pairs,
+        return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=found.pairs,
+                                      obstacles=found.obstacles,
                                       neighbor_rel=found.neighbor_rel,
                                       obstacle_rel=found.obstacle_rel)
 
@@ -151,23 +151,21 @@ class Simulation:
     def _scan(self) -> None:
         """Who sees whom, and which obstacles, in the current state (once per state)."""
         positions = np.ascontiguousarray(self.pose[:, :2])
-        self._found = found = self.neighbours.scan(positions)
-        self._pairs, self._nearest, self._obstacle_pairs = (found.pairs, found.nearest,
-                                                            found.obstacles)
+        self._found = self.neighbours.scan(positions)
 
 
     def _watched_edges(self) -> np.ndarray:
         """Formation edges, or for rendezvous the proximity edges at the start (i < j)."""
         if self.task_error.kind == "formation":
             return np.sort(self.task_error.edges, axis=1)
-        pi, pj = self._pairs
+        pi, pj = self._found.pairs
         upper = pi < pj
         return np.stack([pi[upper], pj[upper]], axis=1).reshape(-1, 2)
 
     def measure(self) -> list[Event]:
         """Metrics and edge events of the current state (once per state)."""
         pos = self.pose[:, :2]
-        pi, pj = self._pairs
+        pi, pj = self._found.pairs
         w = self.watched
         d = norms(pos[w[:, 1]] - pos[w[:, 0]]) if len(w) else np.zeros(0)
         up = d <= self.sensor.sensing_radius
@@ -189,9 +187,9 @@ class Simulation:
             fiedler=fiedler,
             connected=float(connected),
             # The nearest pair is among those within R_s, if there is any.
-            min_pair_distance=(self._nearest if len(pi) else min_pair_distance(pos)),
+            min_pair_distance=(self._found.nearest if len(pi) else min_pair_distance(pos)),
             min_obstacle_distance=min_obstacle_distance(pos, self.sensor.obstacles,
-                                                        self._obstacle_pairs),
+                                                        self._found.obstacles),
             min_boundary_distance=float(self.sensor.workspace_radius - norms(pos).max()),
             error=self.task_error.error(self.pose),
             heading_error=float(np.abs(heading).max()) if len(heading) else 0.0,
