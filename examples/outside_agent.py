@@ -24,7 +24,7 @@ import json
 import sys
 import threading
 
-import msgpack
+import msgpack  # type: ignore[import-untyped]  # (msgpack ships no type hints)
 import zenoh
 
 
@@ -71,7 +71,7 @@ def main() -> int:
     world_gone = threading.Event()  # the world's liveliness token went away
     status = ""
     last_tick = -1
-    answers: list[dict] = []
+    answers: list[dict[str, object]] = []
 
     print(f"Opening session, connecting to {args.connect or 'zenoh defaults'}...")
     with zenoh.open(conf) as session:
@@ -127,7 +127,7 @@ def main() -> int:
                 stopped.wait(1.0)  # its run_stop may still be on its way
                 break
         for declared in (token, world, events, sensor):
-            declared.undeclare()
+            declared.undeclare()  # type: ignore[no-untyped-call]  # (so in zenoh's stubs)
     if args.log:
         with open(args.log, "w", encoding="utf-8") as f:
             f.writelines(json.dumps(a) + "\n" for a in answers)

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from tether_bus import keys
 from tether_bus.agentwire import command_message, reading_from, sensor_message
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
 from tether_core.controllers import Command
+from tether_core.errors import WireError
 from tether_core.reading import SensorReading
 from tether_schemas.wire import CommandMsg, SensorMsg
 from tether_world.inbox import CommandInbox

@@ -16,8 +16,9 @@ import yaml
 from proctools import wait_until
 from runkit import assert_same_trajectory
 from scenkit import ROOT, SCENARIOS, paper
+from tether_core.errors import HostsError
 from tether_deploy import remote
-from tether_deploy.hosts import HostsError, HostsFile, check_against, load_hosts
+from tether_deploy.hosts import HostsFile, check_against, load_hosts
 from tether_deploy.plan import make_plan
 from tether_deploy.transport import Target
 from tether_orchestrator.starters import free_port
@@ -253,8 +254,8 @@ def test_a_service_that_dies_at_start_is_named_with_its_host_and_log(tmp_path: P
 
 def test_a_dead_recorder_is_a_warning_any_other_service_an_error(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from tether_core.errors import DeployError
     from tether_deploy import lifecycle
-    from tether_deploy.transport import DeployError
 
     (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(GOOD))
     hosts = load_hosts(tmp_path / "hosts.yaml")

@@ -25,7 +25,8 @@ from pydantic import BaseModel
 from proctools import kill_all, leftovers
 from runkit import ROOT, assert_made_as_asked, assert_same_trajectory
 from scenkit import paper
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
+from tether_core.errors import WireError
 from tether_orchestrator.starters import free_port
 from tether_schemas.wire import CommandMsg, ControlMsg, EventMsg, SensorMsg, StateMsg
 
@@ -41,7 +42,8 @@ FIELDS = ["kind", "tick", "t", "control", "phi", "reason", "pose", "agent_ids", 
 ROGUE = r'''
 import json, sys, threading, time
 import msgpack, zenoh
-from tether_bus.codec import WireError, decode, pack
+from tether_core.errors import WireError
+from tether_bus.codec import decode, pack
 from tether_bus.config import ZenohOptions, open_session
 from tether_schemas.wire import SensorMsg, StateMsg
 

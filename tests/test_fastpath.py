@@ -21,8 +21,9 @@ from tether_bus.agentwire import (
     sensor_message,
     sensor_payloads,
 )
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
 from tether_core.controllers import Command
+from tether_core.errors import WireError
 from tether_schemas.loading import load_scenario
 from tether_schemas.wire import CommandMsg, SensorMsg
 from tether_world.simulation import Simulation

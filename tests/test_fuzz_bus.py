@@ -19,8 +19,9 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 
 from tether_bus import keys
-from tether_bus.codec import MAX_PAYLOAD, WireError, decode, pack
+from tether_bus.codec import MAX_PAYLOAD, decode, pack
 from tether_bus.hostwire import batch_from, commands_from, host_sensor_message
+from tether_core.errors import WireError
 from tether_core.reading import BatchReading
 from tether_schemas.wire import (
     CommandMsg,

@@ -13,8 +13,9 @@ import pytest
 from proctools import wait_until
 from tether_agent.team import Team
 from tether_bus import keys
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
 from tether_bus.config import ZenohOptions, open_session
+from tether_core.errors import WireError
 from tether_core.metrics import SERIES
 from tether_orchestrator.starters import free_port
 from tether_recorder.catchup import HistoryClient, events_of, states_of

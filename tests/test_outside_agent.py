@@ -22,7 +22,8 @@ from proctools import wait_until
 from runkit import ROOT, tether
 from scenkit import paper
 from tether_bus import keys
-from tether_orchestrator.runid import RunIdInUse, claim_run_id
+from tether_core.errors import RunIdInUse
+from tether_orchestrator.runid import claim_run_id
 
 EXAMPLE = ROOT / "examples" / "outside_agent.py"
 GAIN = 0.5  # the example's default k

@@ -86,9 +86,9 @@ def test_run_directory_contents(tmp_path: Path) -> None:
 
 
 def test_refuses_to_overwrite_a_run(tmp_path: Path) -> None:
-    from tether_core.errors import ScenarioError
+    from tether_core.errors import RunDirectoryError
 
     run_inprocess(parse_scenario(pair_scenario()), RunDirectory.create(tmp_path))
-    with pytest.raises(ScenarioError, match="already holds a run"):
+    with pytest.raises(RunDirectoryError, match="already holds a run"):
         RunDirectory.create(tmp_path)
     RunDirectory.create(tmp_path, force=True).close()

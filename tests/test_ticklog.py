@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tether_core.errors import ScenarioError
+from tether_core.errors import RunDirectoryError
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
 from tether_world.recover import finish_from_log
@@ -78,5 +78,5 @@ def test_finish_writes_the_run_directory_from_the_log(tmp_path: Path) -> None:
     last = json.loads((tmp_path / "events.jsonl").read_text().splitlines()[-1])
     assert last["kind"] == "run_stop" and last["status"] == "crashed"
     assert not (tmp_path / LOG_NAME).exists()
-    with pytest.raises(ScenarioError, match=r"no ticks\.log"):
+    with pytest.raises(RunDirectoryError, match=r"no ticks\.log"):
         finish_from_log(tmp_path, "again")

@@ -14,8 +14,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from runkit import assert_same_trajectory, run_document, tether
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
 from tether_bus.hostwire import batch_from, commands_from, host_command_message, host_sensor_message
+from tether_core.errors import WireError
 from tether_core.reading import BatchReading
 from tether_schemas.loading import parse_scenario
 from tether_schemas.wire import HostCommandMsg, HostSensorMsg

@@ -196,7 +196,9 @@ class _Placer:
         placed = [j for j in self.nbrs[v] if self.placed[j]]
         if not placed:  # the very first agent: centre its component in the placement disk
             members = self._component(v)
-            return self.center + self.guide @ (self.shape[v] - self.shape[members].mean(axis=0))
+            centred: np.ndarray = self.shape[v] - self.shape[members].mean(axis=0)
+            placed_at: np.ndarray = self.center + self.guide @ centred
+            return placed_at
         offsets = self.xy[placed] + (self.shape[v] - self.shape[placed]) @ self.guide.T
         target: np.ndarray = offsets.mean(axis=0)
         return target

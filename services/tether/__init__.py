@@ -2,7 +2,7 @@
 
     import tether
 
-    class Consensus(tether.Controller):
+    class Consensus(tether.Controller["Consensus.Params"]):
         class Params(tether.Params):
             gain: float = 1.0
 
@@ -15,6 +15,37 @@ name it in a scenario as ``use: package.module:Consensus``; docs/controllers.md
 has the whole story. Everything else in Tether is internal.
 """
 
-from tether_agent.api import AgentInfo, Batch, Command, Controller, Params, Reading
+from importlib.metadata import PackageNotFoundError, version
 
-__all__ = ["AgentInfo", "Batch", "Command", "Controller", "Params", "Reading"]
+from tether_agent.api import AgentInfo, Batch, Command, Controller, Params, Reading
+from tether_core.errors import (
+    ControllerError,
+    InputError,
+    ScenarioError,
+    SimulationError,
+    TetherError,
+)
+from tether_schemas.scenario import FormationTask, FreeTask, RendezvousTask
+
+try:
+    __version__ = version("tether-cosim")
+except PackageNotFoundError:  # run from a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "AgentInfo",
+    "Batch",
+    "Command",
+    "Controller",
+    "ControllerError",
+    "FormationTask",
+    "FreeTask",
+    "InputError",
+    "Params",
+    "Reading",
+    "RendezvousTask",
+    "ScenarioError",
+    "SimulationError",
+    "TetherError",
+    "__version__",
+]

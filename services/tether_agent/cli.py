@@ -34,7 +34,7 @@ def _serve(args: argparse.Namespace, ids: list[str], host: str | None = None) ->
     from tether_agent.host import run_host
     from tether_agent.registry import load_checked
     from tether_bus.process import service_setup
-    from tether_core.errors import ScenarioError, TetherError
+    from tether_core.errors import InputError, TetherError
 
     service_setup()
     try:
@@ -42,7 +42,7 @@ def _serve(args: argparse.Namespace, ids: list[str], host: str | None = None) ->
         run_host(scenario, args.run, ids, ZenohOptions.from_args(args), host=host)
     except TetherError as exc:  # a bad scenario, or a controller that cannot be built
         print(f"tether agent {' '.join(ids[:3])}: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, ScenarioError) else 1
+        return 2 if isinstance(exc, InputError) else 1
     return 0
 
 

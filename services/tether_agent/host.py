@@ -20,10 +20,11 @@ import numpy as np
 from tether_agent.team import Team
 from tether_bus import keys
 from tether_bus.agentwire import command_message, no_command_message, reading_of
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import batch_from, host_command_message
 from tether_core.controllers import Command
+from tether_core.errors import WireError
 from tether_schemas.wire import EventMsg, HostSensorMsg
 
 if TYPE_CHECKING:

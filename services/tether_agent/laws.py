@@ -9,21 +9,22 @@ informed) and run tether_core's laws, which are written on plain floats.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar, Literal, cast
+from typing import Any, ClassVar, Literal, Self
 
 import numpy as np
 from pydantic import Field
 
-from tether_agent.api import AgentInfo, Batch, Command, Controller, Params, Reading
+from tether_agent.api import AgentInfo, Batch, Command, Controller, P, Params, Reading, batch_data
 from tether_core.controllers import SMALL_BATCH, FormationController, RendezvousController
 from tether_core.formation import FormationParams
 from tether_core.formation_batch import FormationBatch
 from tether_core.reading import SensorReading
 from tether_core.rendezvous import RendezvousParams
 from tether_core.rendezvous_batch import RendezvousBatch
+from tether_schemas.scenario import FormationTask, RendezvousTask
 
 
-class _PaperLaw(Controller):
+class _PaperLaw(Controller[P]):
     """A law of tether_core, written on plain floats: its batches skip the arrays of
     :class:`Reading` (the same floats, converted once for the whole batch)."""
 
@@ -45,18 +46,17 @@ class _PaperLaw(Controller):
         return Command(c.control, c.phi)
 
     @classmethod
-    def step_batch(cls, controllers: Sequence[Controller],
+    def step_batch(cls, controllers: Sequence[Self],
                    batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
-        plain = batch.readings.readings(batch.agent_ids)
+        plain = batch_data(batch).readings(batch.agent_ids)
         out = []
         for c, r in zip(controllers, plain, strict=True):
-            assert isinstance(c, _PaperLaw)
             answer = c.law.step(r)
             out.append(Command(answer.control, answer.phi))
         return out
 
 
-class Formation(_PaperLaw):
+class Formation(_PaperLaw[Params]):
     """Kan, Shea and Dixon's formation law: u_i = -K grad phi_i, with the navigation
     function over the desired edges, collision and connectivity barriers. Its constants
     (alpha, K, delta_1, delta_2, the shape) come from the formation task."""
@@ -70,26 +70,25 @@ class Formation(_PaperLaw):
         self._batch: FormationBatch | None = None
 
     @classmethod
-    def step_batch(cls, controllers: Sequence[Controller],
+    def step_batch(cls, controllers: Sequence[Self],
                    batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
         """Vectorised over the agents, bit for bit the scalar law (numpy's per-call cost
         outweighs what that saves below SMALL_BATCH agents)."""
         if len(batch) < SMALL_BATCH:
             return super().step_batch(controllers, batch)
-        return _formation_batch(controllers, batch).control(batch.readings)
+        return _formation_batch(controllers, batch).control(batch_data(batch))
 
 
-def _formation_batch(controllers: Sequence[Controller], batch: Batch) -> FormationBatch:
+def _formation_batch(controllers: Sequence[Formation], batch: Batch) -> FormationBatch:
     """The batch law of these agents, kept by the first of them. A batch law serves any
     subset of its agents (those of a tick on which some got no reading), so it is built
     again only for agents it does not know."""
     first = controllers[0]
-    assert isinstance(first, Formation)
-    rows = batch.readings.agents
+    rows = batch_data(batch).agents
     law = first._batch
     if law is None or not np.all(np.isin(rows, law.agents)):
         index = {a: k for k, a in enumerate(batch.agent_ids)}
-        params = [c.law.params for c in controllers if isinstance(c, Formation)]
+        params = [c.law.params for c in controllers]
         law = first._batch = FormationBatch.build(params, rows.tolist(), index)
     return law
 
@@ -100,7 +99,7 @@ class RendezvousParamsModel(Params):
         "docs/heading.md); default: the task's heading_mode.")
 
 
-class Rendezvous(_PaperLaw):
+class Rendezvous(_PaperLaw[RendezvousParamsModel]):
     """Kan, Shea and Dixon's rendezvous law for unicycles: the dipolar navigation function
     for informed robots, consensus for followers; v_i = k_v |grad phi_i| cos(theta_i -
     theta_di), w_i = -k_w (theta_i - theta_di) + d(theta_di)/dt. Its constants come from
@@ -111,7 +110,7 @@ class Rendezvous(_PaperLaw):
     dynamics: ClassVar[tuple[str, ...]] = ("unicycle",)
     tasks: ClassVar[tuple[str, ...]] = ("rendezvous",)
 
-    def __init__(self, agent: AgentInfo, params: Any) -> None:
+    def __init__(self, agent: AgentInfo, params: RendezvousParamsModel) -> None:
         super().__init__(agent, params)
         self.law: RendezvousController = RendezvousController(
             rendezvous_params(agent, params.heading_mode))
@@ -132,13 +131,13 @@ class Rendezvous(_PaperLaw):
             self._held = False
 
     @classmethod
-    def step_batch(cls, controllers: Sequence[Controller],
+    def step_batch(cls, controllers: Sequence[Self],
                    batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
         """Vectorised over the robots, bit for bit the scalar law tick after tick (numpy's
         per-call cost outweighs what that saves below SMALL_BATCH robots). Each robot's
         memory moves between its scalar law and the batch law as it is stepped by one or
         the other."""
-        members = cast("Sequence[Rendezvous]", controllers)
+        members = controllers
         law = _rendezvous_batch(members, batch) if len(batch) >= SMALL_BATCH else None
         if law is None:
             for c in members:
@@ -148,14 +147,14 @@ class Rendezvous(_PaperLaw):
             if not c._held:
                 law.remember(c.agent.index, c.law.memory)
                 c._held = True
-        return law.control(batch.readings)
+        return law.control(batch_data(batch))
 
 
 def _rendezvous_batch(members: Sequence[Rendezvous], batch: Batch) -> RendezvousBatch | None:
     """The batch law of these robots, known to each of them. It serves any subset of its
     robots (a tick on which some got no reading), so it is built again only for robots it
     does not know; None if the robots do not share the law's constants."""
-    rows = batch.readings.agents
+    rows = batch_data(batch).agents
     law = members[0]._batch
     if law is None or not np.all(np.isin(rows, law.agents)):
         try:
@@ -173,7 +172,7 @@ def _rendezvous_batch(members: Sequence[Rendezvous], batch: Batch) -> Rendezvous
 _near: tuple[Any, dict[str, list[str]]] | None = None
 
 
-def _desired_neighbours(task: Any) -> dict[str, list[str]]:
+def _desired_neighbours(task: FormationTask) -> dict[str, list[str]]:
     global _near
     if _near is None or _near[0] is not task:
         near: dict[str, list[str]] = {a: [] for a in task.shape}
@@ -188,6 +187,7 @@ def formation_params(agent: AgentInfo) -> FormationParams:
     """Agent i's offsets c_ij = shape[i] - shape[j] over its desired edges, and the law's
     constants."""
     task = agent.task
+    assert isinstance(task, FormationTask), "the formation law needs a formation task"
     me = task.shape[agent.id]
     offsets: dict[str, tuple[float, float]] = {}
     for other in _desired_neighbours(task)[agent.id]:
@@ -202,6 +202,7 @@ def formation_params(agent: AgentInfo) -> FormationParams:
 def rendezvous_params(agent: AgentInfo, heading_mode: str | None = None) -> RendezvousParams:
     """Robot i's constants; only informed robots are told the goal."""
     task = agent.task
+    assert isinstance(task, RendezvousTask), "the rendezvous law needs a rendezvous task"
     informed = agent.informed
     return RendezvousParams(
         informed=informed,

@@ -13,6 +13,7 @@ must be made for the agent's dynamics (and task, if it names one).
 from __future__ import annotations
 
 import importlib
+import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -36,7 +37,7 @@ class Choice:
     """One agent's controller: the class, its validated params, and where it was chosen."""
 
     use: str
-    cls: type[Controller]
+    cls: type[Controller[Any]]
     params: BaseModel
     path: str  # "task.controller", "agents[3].controller", or "task" (the paper's law)
 
@@ -46,7 +47,7 @@ def installed() -> dict[str, str]:
     return {ep.name: ep.value for ep in entry_points(group=GROUP)}
 
 
-def load_class(use: str) -> type[Controller]:
+def load_class(use: str) -> type[Controller[Any]]:
     """The class a ``use`` names; LookupError with a sentence saying why not."""
     names = installed()
     target = names.get(use, use)
@@ -127,7 +128,12 @@ def _choose(spec: ControllerSpec, path: str, problems: list[Problem]) -> Choice 
         problems.append(Problem(f"{where}.use" if path != "task" else where, str(exc)))
         return None
     try:
-        params = cls.Params.model_validate(spec.params)
+        text = json.dumps(spec.params, allow_nan=False)
+    except (TypeError, ValueError) as exc:  # a NaN, or a value JSON cannot hold
+        problems.append(Problem(f"{path}.params", f"not JSON values: {exc} (for {spec.use})"))
+        return None
+    try:
+        params = validate_params(cls, text)
     except ValidationError as exc:
         for err in exc.errors():
             loc = ".".join(str(p) for p in err["loc"])
@@ -135,6 +141,13 @@ def _choose(spec: ControllerSpec, path: str, problems: list[Problem]) -> Choice 
                                     f"{err['msg']} (for {spec.use})"))
         return None
     return Choice(spec.use, cls, params, path)
+
+
+def validate_params(cls: type[Controller[Any]], text: str) -> BaseModel:
+    """A scenario's params (``text``: their JSON) as ``cls.Params``, strictly: a value must
+    already have its field's type (JSON's types: ``"0.1"`` is no float, ``"no"`` no bool,
+    an int is a float, a list a tuple), as the scenario's own numbers must."""
+    return cls.Params.model_validate_json(text, strict=True)
 
 
 def _check_fits(scenario: Scenario, i: int, choice: Choice, problems: list[Problem]) -> None:

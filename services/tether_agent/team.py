@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tether_agent.api import AgentInfo, Batch, Command, Controller, Reading
+from tether_agent.api import AgentInfo, Batch, Command, Controller, Reading, batch_data
 from tether_agent.registry import Choice, choices
 from tether_core import controllers as core
 from tether_core.errors import ControllerError
@@ -62,8 +62,8 @@ class Team:
                  chosen: Sequence[Choice] | None = None) -> None:
         self.agent_ids = scenario.agent_ids
         chosen = chosen if chosen is not None else choices(scenario)
-        self.controllers: dict[int, Controller] = {}
-        groups: dict[type[Controller], list[int]] = {}
+        self.controllers: dict[int, Controller[Any]] = {}
+        groups: dict[type[Controller[Any]], list[int]] = {}
         for k in agents:
             choice = chosen[k]
             self.controllers[k] = _build(choice, agent_info(scenario, k))
@@ -99,26 +99,32 @@ class Team:
             part = self._answer_group(cls, share)
             out.failed.update(part.failed)
             assert isinstance(out.commands, dict)
-            out.commands.update(commands_by_agent(part.commands, share.readings))
+            out.commands.update(commands_by_agent(part.commands, batch_data(share)))
         return out
 
     # -- one class of controllers on its rows ----------------------------------------------
 
-    def _answer_group(self, cls: type[Controller], batch: Batch) -> Replies:
-        agents = batch.readings.agents.tolist()
+    def _answer_group(self, cls: type[Controller[Any]], batch: Batch) -> Replies:
+        agents = batch.agents.tolist()
         members = [self.controllers[k] for k in agents]
         own = getattr(cls.step_batch, "__func__", None)  # None: not a classmethod (a bug)
         if own is Controller.step_batch.__func__:  # type: ignore[attr-defined]
             return self._each(agents, batch)  # the default: each agent on its own
+        # A batch that fails fails for every agent of it: calling step now would update
+        # memory that step_batch may already have changed, twice in one tick.
         try:
             answered = cls.step_batch(members, batch)
-        except Exception:  # find out whose: agent by agent, each on its own
-            return self._each(agents, batch)
+        except Exception as exc:
+            failure = self._error(agents[0], exc, batch=len(agents))
+            return Replies({}, dict.fromkeys(agents, failure))
         if isinstance(answered, tuple):
-            return self._checked_arrays(agents, batch.readings.tick, answered)
+            return self._checked_arrays(agents, batch.tick, answered)
         if not isinstance(answered, list) or len(answered) != len(agents):
-            return self._each(agents, batch)
-        return self._collect(agents, batch.readings.tick, answered)
+            got = (f"a list of {len(answered)}" if isinstance(answered, list)
+                   else type(answered).__name__)
+            error = f"step_batch returned {got} for {len(agents)} agents"
+            return Replies({}, dict.fromkeys(agents, (INVALID_COMMAND, error)))
+        return self._collect(agents, batch.tick, answered)
 
     def _each(self, agents: list[int], batch: Batch) -> Replies:
         answers: list[Command | BaseException] = []
@@ -127,7 +133,7 @@ class Team:
                 answers.append(self.controllers[k].step(batch.reading(r)))
             except Exception as exc:
                 answers.append(exc)
-        return self._collect(agents, batch.readings.tick, answers)
+        return self._collect(agents, batch.tick, answers)
 
     def _collect(self, agents: list[int], tick: int, answers: Sequence[Any]) -> Replies:
         out = Replies({}, {})
@@ -179,11 +185,15 @@ class Team:
                                      f"control {command.control!r}, phi {command.phi!r}")
         return core.Command(tick, (control[0], control[1]), phi)
 
-    def _error(self, k: int, exc: BaseException) -> Failure:
+    def _error(self, k: int, exc: BaseException, batch: int = 0) -> Failure:
+        """The failure of agent k's controller (``batch``: of a step_batch of that many
+        agents, k the first)."""
         text = f"{type(exc).__name__}: {exc}"[:MAX_ERROR_TEXT]
         if (k, text) not in self._reported:  # the traceback once per agent and error
             self._reported.add((k, text))
-            print(f"agent {self.agent_ids[k]}: its controller raised:", file=sys.stderr)
+            whose = (f"the step_batch of {batch} agents from {self.agent_ids[k]}" if batch
+                     else f"agent {self.agent_ids[k]}: its controller")
+            print(f"{whose} raised:", file=sys.stderr)
             traceback.print_exception(exc, file=sys.stderr)
         return CONTROLLER_ERROR, text
 

@@ -146,27 +146,26 @@ import tether
 from pydantic import Field
 
 
-class ${Class}Params(tether.Params):
-    """The parameters a scenario may set (task.controller.params); checked by
-    `tether validate`, unknown keys are errors."""
-
-    gain: float = Field(0.5, gt=0, description="Consensus gain (1/s).")
-    max_speed: float = Field(1.0, gt=0, description="Speed limit (m/s).")
-
-
-class $Class(tether.Controller):
+# Controller["$Class.Params"] tells a type checker what self.params is.
+class $Class(tether.Controller["$Class.Params"]):
     """Consensus: u_i = gain * sum_j (p_j - p_i) over the neighbours sensed, at most
     max_speed. (This paragraph is what `tether controllers` shows.)"""
 
-    Params: ClassVar[type[tether.Params]] = ${Class}Params
+    class Params(tether.Params):
+        """The parameters a scenario may set (task.controller.params); checked by
+        `tether validate`: unknown keys are errors, and so are values of another type."""
+
+        gain: float = Field(default=0.5, gt=0, description="Consensus gain (1/s).")
+        max_speed: float = Field(default=1.0, gt=0, description="Speed limit (m/s).")
+
     dynamics: ClassVar[tuple[str, ...]] = ("single_integrator",)  # or "unicycle": [v, w]
 
-    def __init__(self, agent: tether.AgentInfo, params: ${Class}Params) -> None:
+    def __init__(self, agent: tether.AgentInfo, params: $Class.Params) -> None:
         super().__init__(agent, params)  # self.agent, self.params
         # An exception here stops the run before tick 0, naming the agent.
 
     def step(self, reading: tether.Reading) -> tether.Command:
-        p: ${Class}Params = self.params
+        p = self.params
         # reading.neighbor_rel: (k, 2) array of p_j - p_i, neighbours reading.neighbor_ids
         u = p.gain * reading.neighbor_rel.sum(axis=0)
         speed = float(np.hypot(u[0], u[1]))
@@ -220,13 +219,12 @@ def reading(*rel: tuple[float, float]) -> tether.Reading:
 
 def test_it_moves_towards_its_neighbours() -> None:
     law = $Class(agent(), $Class.Params(gain=0.5))
-    ux, uy = law.step(reading((1.0, 0.0), (0.0, 0.4))).control
-    assert (ux, uy) == (0.5, 0.2)
+    assert law.step(reading((1.0, 0.0), (0.0, 0.4))) == tether.Command(control=(0.5, 0.2))
 
 
 def test_alone_it_stays() -> None:
     law = $Class(agent(), $Class.Params())
-    assert tuple(law.step(reading()).control) == (0.0, 0.0)
+    assert law.step(reading()) == tether.Command(control=(0.0, 0.0))
 '''
 
 _README = '''\

@@ -15,7 +15,7 @@ import msgpack
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
-from tether_core.errors import TetherError
+from tether_core.errors import WireError
 from tether_schemas.wire import MAX_TICK
 
 M = TypeVar("M", bound=BaseModel)
@@ -24,12 +24,9 @@ M = TypeVar("M", bound=BaseModel)
 MAX_PAYLOAD = 16 * 1024 * 1024
 
 
-class WireError(TetherError):
-    """A payload that is not a valid message of the expected kind."""
-
-
 def pack(message: Any) -> bytes:
-    return msgpack.packb(message, use_bin_type=True)
+    packed: bytes = msgpack.packb(message, use_bin_type=True)
+    return packed
 
 
 def pack_arrays(message: dict[str, Any]) -> bytes:

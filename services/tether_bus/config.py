@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 MODES = ("peer", "client", "router")
@@ -66,9 +66,7 @@ class ZenohOptions:
         return out
 
     def with_(self, **changes: Any) -> ZenohOptions:
-        values = {"mode": self.mode, "connect": self.connect, "listen": self.listen,
-                  "config": self.config, "extra": self.extra} | changes
-        return ZenohOptions(**values)
+        return replace(self, **changes)
 
 
 def zenoh_config(options: ZenohOptions) -> Any:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from tether_bus.codec import WireError
+from tether_core.errors import WireError
 from tether_core.reading import BatchReading
 from tether_schemas.wire import HostCommandMsg, HostSensorMsg
 

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tether_core.errors import ScenarioError, TetherError
+from tether_core.errors import InputError, TetherError
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -89,7 +89,7 @@ def main(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         return _campaign(Path(what[0]), args, err)
-    except ScenarioError as e:
+    except InputError as e:
         for line in e.lines():
             err.print(line, markup=False)
         return EXIT_BAD_INPUT
@@ -146,7 +146,10 @@ def _campaign(file: Path, args: argparse.Namespace, err: Console) -> int:
                     if args.keep_runs else None)
             for c in all_cells for s in campaign.seeds.values() if not store.done(c.index, s)]
     total, already = len(keys), len(keys) - len(todo)
-    say = (lambda text: None) if args.quiet else (lambda text: err.print(text, markup=False))
+    def say(text: str) -> None:
+        if not args.quiet:
+            err.print(text, markup=False)
+
     say(f"campaign {campaign.name}: {len(all_cells)} cells x {campaign.seeds.count} seeds = "
         f"{total} runs ({campaign.mode})" + (f"; {already} done already" if already else ""))
     status = EXIT_OK

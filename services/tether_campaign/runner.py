@@ -117,9 +117,9 @@ def _run_distributed(spec: RunSpec, doc: dict[str, Any]) -> dict[str, Any]:
 
 
 def _describe(exc: BaseException) -> str:
-    from tether_core.errors import ScenarioError
+    from tether_core.errors import InputError
 
-    if isinstance(exc, ScenarioError):
+    if isinstance(exc, InputError):
         return f"{type(exc).__name__}: " + "; ".join(str(p) for p in exc.problems)
     last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
     where = f" (at {Path(last[0].filename).name}:{last[0].lineno})" if last else ""

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from tether_core.errors import ScenarioError
+from tether_core.errors import RunDirectoryError
 
 MANIFEST, JOURNAL, TABLE = "campaign.json", "runs.jsonl", "results.parquet"
 TABLE_EVERY_S = 5.0
@@ -42,18 +42,18 @@ class Store:
     @classmethod
     def open(cls, path: Path, manifest: dict[str, Any]) -> Store:
         """Create ``path`` for this campaign, or reopen it if it holds the same campaign
-        (ScenarioError if it holds another one)."""
+        (RunDirectoryError if it holds another one)."""
         if path.exists() and not path.is_dir():
-            raise ScenarioError(f"--out {path} exists and is not a directory")
+            raise RunDirectoryError(f"--out {path} exists and is not a directory")
         old = path / MANIFEST
         if old.exists():
             theirs = json.loads(old.read_text(encoding="utf-8"))
             if theirs.get("fingerprint") != manifest["fingerprint"]:
-                raise ScenarioError(
+                raise RunDirectoryError(
                     f"--out {path} holds another campaign ({theirs.get('name')!r}, a different "
                     "scenario, mode or grid); choose another folder")
         elif path.exists() and any(path.iterdir()):
-            raise ScenarioError(f"--out {path} is not empty and holds no campaign; choose "
+            raise RunDirectoryError(f"--out {path} is not empty and holds no campaign; choose "
                                 "another folder")
         path.mkdir(parents=True, exist_ok=True)
         _atomic_write(path / MANIFEST, json.dumps(manifest, indent=2).encode() + b"\n")
@@ -159,7 +159,7 @@ def read_table(path: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     import pyarrow.parquet as pq
 
     if not (path / TABLE).exists():
-        raise ScenarioError(f"{path}: no {TABLE} (not a campaign directory, or no run "
+        raise RunDirectoryError(f"{path}: no {TABLE} (not a campaign directory, or no run "
                             "finished yet)")
     manifest = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
     return pq.read_table(path / TABLE).to_pylist(), manifest

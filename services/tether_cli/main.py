@@ -48,13 +48,13 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
 
 def _validate(args: argparse.Namespace) -> int:
     from tether_agent.registry import load_checked
-    from tether_core.errors import ScenarioError, TetherError
+    from tether_core.errors import InputError, TetherError
 
     status = EXIT_OK
     for name in args.files:
         try:
             s, chosen = load_checked(name)
-        except ScenarioError as e:
+        except InputError as e:
             for line in e.lines():
                 print(line, file=sys.stderr)
             status = EXIT_BAD_INPUT

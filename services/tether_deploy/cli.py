@@ -18,10 +18,10 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from tether_core.errors import ScenarioError, SimulationError, TetherError
+from tether_core.errors import DeployError, InputError, SimulationError, TetherError, UsageError
 from tether_deploy.hosts import HostsFile, check_against, load_hosts
 from tether_deploy.plan import Plan, make_plan, recorder_dir, targets_of
-from tether_deploy.transport import DeployError, Target
+from tether_deploy.transport import Target
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                 print_commands(plan, scenario)
                 return EXIT_OK
             return _up(plan, scenario, args.quiet, args.hosts)
-    except ScenarioError as exc:
+    except InputError as exc:
         for line in exc.lines():
             print(line, file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -100,11 +100,11 @@ def _plan(args: argparse.Namespace, hosts: HostsFile) -> tuple[Plan, Scenario]:
     groups = check_against(hosts, scenario.agent_ids, str(args.hosts))
     run_id = args.run or new_run_id(scenario.name)
     if not all(c.isalnum() or c in "_-" for c in run_id):
-        raise ScenarioError(f"--run: {run_id!r} is not a run id (letters, digits, '_', '-')")
+        raise UsageError(f"--run: {run_id!r} is not a run id (letters, digits, '_', '-')")
     out = args.out
     if out is not None and not out.startswith("/"):
         if hosts.hosts[hosts.world.host].transport == "ssh":
-            raise ScenarioError(f"--out: {out!r} must be an absolute path on the world's host")
+            raise UsageError(f"--out: {out!r} must be an absolute path on the world's host")
         out = str(Path(out).resolve())  # the world's host shares this file system
     # Started by `up`, the world hears the start within two stages' time-outs.
     start_timeout = None if args.print_only else 2 * hosts.startup_timeout + 30

@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from tether_core.errors import Problem, ScenarioError
+from tether_core.errors import HostsError, Problem
 
 MAX_FILE_BYTES = 1024 * 1024
 DEFAULT_ROOT = "/tmp/tether-deploy"
@@ -32,10 +32,6 @@ Name = Annotated[str, Field(pattern=NAME_RE)]
 Endpoint = Annotated[str, Field(pattern=ENDPOINT_RE)]
 AbsPath = Annotated[str, Field(pattern=ABSOLUTE_RE)]
 Port = Annotated[int, Field(ge=1, le=65535)]
-
-
-class HostsError(ScenarioError):
-    """The hosts file (or its combination with the scenario) cannot be deployed: exit 2."""
 
 
 class _Strict(BaseModel):

@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tether_bus.config import open_session
+from tether_core.errors import DeployError
 from tether_deploy.plan import Plan, Service
-from tether_deploy.transport import DeployError, Target
+from tether_deploy.transport import Target
 from tether_orchestrator.attach import Attached
 from tether_orchestrator.distributed import Progress
 from tether_orchestrator.starters import Child, Children

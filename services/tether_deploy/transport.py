@@ -14,19 +14,11 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
-from tether_core.errors import TetherError
+from tether_core.errors import DeployError
 from tether_deploy.hosts import Host
 
 CALL_TIMEOUT_S = 60.0
 SSH_OPTIONS = ("-o", "BatchMode=yes", "-o", "ConnectTimeout=10")
-
-
-class DeployError(TetherError):
-    """A host could not do its part; the message names the host."""
-
-    def __init__(self, host: str, message: str) -> None:
-        self.host = host
-        super().__init__(f"host {host}: {message}")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from tether_core.errors import ScenarioError, TetherError
+from tether_core.errors import InputError, TetherError
 
 FORMATS = ("parquet", "mcap")
 DEFAULT_NAMES = {"parquet": "trajectory.parquet", "mcap": "recording.mcap"}
@@ -52,7 +52,7 @@ def main(args: argparse.Namespace) -> int:
 
             path, count = write_mcap(run, out)
             lines = [f"{path}: {count} messages, {run.ticks} ticks (open it in Foxglove)"]
-    except ScenarioError as e:
+    except InputError as e:
         print(f"tether export: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (TetherError, OSError) as e:

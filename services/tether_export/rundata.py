@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tether_core.errors import ScenarioError
+from tether_core.errors import RunDirectoryError
 from tether_recorder.replay import recorded_events, recorded_run_id
 from tether_recorder.scene import Scene
 from tether_schemas.wire import EventMsg
@@ -36,14 +36,14 @@ class RunData:
 
 
 def load_run(path: Path) -> RunData:
-    """Load ``path``; a ScenarioError (exit 2) if it is not a finished run directory."""
+    """Load ``path``; a RunDirectoryError (exit 2) if it is not a finished run directory."""
     from tether_schemas.loading import load_scenario
 
     if not path.is_dir():
-        raise ScenarioError(f"{path} is not a directory")
+        raise RunDirectoryError(f"{path} is not a directory")
     missing = [name for name in NEEDED if not (path / name).exists()]
     if missing:
-        raise ScenarioError(f"{path} is not a finished run directory: no {', '.join(missing)}")
+        raise RunDirectoryError(f"{path} is not a finished run directory: no {', '.join(missing)}")
     scenario = load_scenario(path / "scenario.json")
     with np.load(path / "trajectory.npz") as traj:
         t, pose = traj["t"], traj["pose"]

@@ -98,20 +98,20 @@ def field_main(args: argparse.Namespace) -> int:
 
 
 def _pose(scenario, run: Path | None, at: int | None) -> tuple[int, np.ndarray]:  # type: ignore[no-untyped-def]
-    from tether_core.errors import ScenarioError
+    from tether_core.errors import RunDirectoryError, UsageError
 
     if run is None:
         return 0, scenario.starts_array()
     path = run / "trajectory.npz"
     if not path.exists():
-        raise ScenarioError(f"--run {run}: no trajectory.npz (not a finished run directory)")
+        raise RunDirectoryError(f"--run {run}: no trajectory.npz (not a finished run directory)")
     traj = np.load(path)
     if [str(a) for a in traj["agent_ids"]] != list(scenario.agent_ids):
-        raise ScenarioError(f"--run {run}: its agents are not the scenario's")
+        raise RunDirectoryError(f"--run {run}: its agents are not the scenario's")
     last = len(traj["t"]) - 1
     tick = last if at is None else at
     if not 0 <= tick <= last:
-        raise ScenarioError(f"--at {tick}: the run has ticks 0..{last}")
+        raise UsageError(f"--at {tick}: the run has ticks 0..{last}")
     return tick, np.asarray(traj["pose"][tick], dtype=np.float64)
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from tether_core.errors import ScenarioError
+from tether_core.errors import RunDirectoryError
 from tether_core.geometry import norms, wrap_angles
 from tether_core.sensing import close_pairs
 from tether_recorder.scene import (
@@ -53,15 +53,15 @@ class Run:
         from tether_schemas.loading import load_scenario
 
         if not path.is_dir():
-            raise ScenarioError(f"{path} is not a run directory")
+            raise RunDirectoryError(f"{path} is not a run directory")
         for name in ("scenario.json", "trajectory.npz", "metrics.npz"):
             if not (path / name).exists():
-                raise ScenarioError(f"{path} is not a finished run directory: no {name}")
+                raise RunDirectoryError(f"{path} is not a finished run directory: no {name}")
         scene = Scene.from_scenario(load_scenario(path / "scenario.json"))
         traj = np.load(path / "trajectory.npz")
         series = dict(np.load(path / "metrics.npz"))
         if [str(a) for a in traj["agent_ids"]] != list(scene.agent_ids):
-            raise ScenarioError(f"{path}: trajectory.npz and scenario.json name other agents")
+            raise RunDirectoryError(f"{path}: trajectory.npz and scenario.json name other agents")
         return cls(path, scene, traj["t"], traj["pose"], series)
 
 

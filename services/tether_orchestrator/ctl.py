@@ -16,8 +16,9 @@ import sys
 from typing import Any
 
 from tether_bus import keys
-from tether_bus.codec import WireError, decode, pack
+from tether_bus.codec import decode, pack
 from tether_bus.config import ZenohOptions, add_zenoh_arguments, open_session
+from tether_core.errors import WireError
 from tether_schemas.wire import CtlReply
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2

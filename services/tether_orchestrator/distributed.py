@@ -30,9 +30,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
-from tether_bus.codec import WireError, decode, pack, tick_of_state
+from tether_bus.codec import decode, pack, tick_of_state
 from tether_bus.config import ZenohOptions, open_session
-from tether_core.errors import SimulationError
+from tether_core.errors import SimulationError, WireError
 from tether_orchestrator.runid import (
     new_run_id,
     outside_agent_notes,

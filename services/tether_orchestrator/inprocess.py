@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 from tether_agent.team import Failure, Replies, Team, commands_by_agent
 from tether_core.controllers import Command
 from tether_core.reading import BatchReading, SensorReading
-from tether_world.faults import TickFaults
-from tether_world.lockstep import Answers, LockStep, Readings
+from tether_world.faults import Readings, TickFaults
+from tether_world.lockstep import Answers, LockStep
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation
 

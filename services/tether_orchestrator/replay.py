@@ -41,7 +41,7 @@ import numpy as np
 from tether_agent.registry import Choice, choices
 from tether_agent.team import CONTROLLER_ERROR, INVALID_COMMAND, Team
 from tether_core.controllers import Command
-from tether_core.errors import ScenarioError, TetherError
+from tether_core.errors import ReplayError, ScenarioError, TetherError
 from tether_core.reading import BatchReading, SensorReading
 from tether_schemas.loading import load_scenario, parse_scenario
 from tether_world.faults import FaultPlan, TickFaults
@@ -57,14 +57,6 @@ FAILED_CAUSES = (CONTROLLER_ERROR, INVALID_COMMAND)
 SKIP_WORDS = {"no_reading": "no reading", "command_lost": "command lost",
               "deadline": "deadline missed", "agent_dead": "agent dead",
               "unrecorded": "filled by the miss policy without an event"}
-
-
-class ReplayError(TetherError):
-    """Bad input to the replay (exit 2): one sentence per problem, naming the flag or file."""
-
-    def __init__(self, lines: list[str] | str) -> None:
-        self.lines = [lines] if isinstance(lines, str) else list(lines)
-        super().__init__("\n".join(self.lines))
 
 
 # -- the run directory ----------------------------------------------------------------
@@ -393,7 +385,7 @@ def main(args: argparse.Namespace) -> int:
         reports = replay(run, agents, chosen, first, last)
         wall = time.perf_counter() - started
     except ReplayError as exc:
-        for line in exc.lines:
+        for line in exc.lines():
             print(f"tether replay: {line}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except TetherError as exc:  # a controller that cannot be built (its constructor raised)

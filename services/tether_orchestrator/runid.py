@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 from tether_bus import keys
 from tether_bus.config import ZenohOptions
-from tether_core.errors import TetherError
+from tether_core.errors import RunIdInUse
 from tether_schemas.faults import KillAgent, StallAgent
 
 if TYPE_CHECKING:
@@ -39,10 +39,6 @@ def run_id_problem(run_id: str) -> str:
         return ""
     return ("a run id is one key chunk of 1 to 100 letters, digits, '_', '-' and '.' "
             f"(it is the second part of every key, tether/RUN/...); got {run_id!r}")
-
-
-class RunIdInUse(TetherError):
-    """Another run on this machine has this run id: the two would share every key."""
 
 
 @contextlib.contextmanager

@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from tether_bus import keys
-from tether_bus.codec import WireError, decode
+from tether_bus.codec import decode
+from tether_core.errors import WireError
 from tether_recorder.frames import describe
 from tether_recorder.replay import recorded_run_id, replay
 from tether_recorder.sink import Sink

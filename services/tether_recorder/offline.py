@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from tether_core.errors import ScenarioError
+from tether_core.errors import RunDirectoryError
 from tether_recorder.frames import FrameLogger
 from tether_recorder.options import ViewerOptions
 from tether_recorder.replay import recorded_run_id, replay
@@ -27,7 +27,7 @@ def record_run_dir(run_dir: Path, rrd: Path | None = None,
 
     for name in ("scenario.json", "trajectory.npz", "metrics.npz"):
         if not (run_dir / name).exists():
-            raise ScenarioError(f"{run_dir} is not a finished run directory: no {name}")
+            raise RunDirectoryError(f"{run_dir} is not a finished run directory: no {name}")
     scenario = load_scenario(run_dir / "scenario.json")
     scene = Scene.from_scenario(scenario)
     # Distributed runs name theirs in metrics.json; else the folder's name stands for it.

@@ -134,7 +134,8 @@ def unit_circle(segments: int = CIRCLE_SEGMENTS) -> np.ndarray:
 def circles(centres: np.ndarray, radius: float, segments: int = CIRCLE_SEGMENTS) -> np.ndarray:
     """(K, segments + 1, 2) float32: one closed polyline per centre."""
     ring = (radius * unit_circle(segments)).astype(np.float32)
-    return np.asarray(centres, dtype=np.float32)[:, None, :] + ring[None, :, :]
+    out: np.ndarray = np.asarray(centres, dtype=np.float32)[:, None, :] + ring[None, :, :]
+    return out
 
 
 def log_scene(rec: Any, scene: Scene) -> None:

@@ -40,8 +40,9 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from pydantic import BaseModel
 
 from tether_bus import keys
-from tether_bus.codec import WireError, decode
+from tether_bus.codec import decode
 from tether_bus.config import ZenohOptions, open_session
+from tether_core.errors import WireError
 from tether_recorder.catchup import CatchUp, HistoryClient, plain
 from tether_recorder.frames import FrameLogger
 from tether_recorder.options import ViewerOptions

@@ -45,7 +45,8 @@ def recording_of(path: Path) -> Path | None:
 
 def main(args: argparse.Namespace) -> int:
     """0 when the viewer ran, 2 when the directory or its recording is missing, 1 otherwise."""
-    from tether_recorder.viewer import ViewerUnavailable, rerun_executable
+    from tether_core.errors import ViewerUnavailable
+    from tether_recorder.viewer import rerun_executable
 
     if not args.run.exists():
         print(f"tether view: {args.run} does not exist", file=sys.stderr)

@@ -24,11 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tether_core.errors import ViewerUnavailable
 from tether_recorder.options import ViewerOptions, check_grpc_url, port_free, reachable
-
-
-class ViewerUnavailable(Exception):
-    """The viewer of the chosen mode could not be reached or started."""
 
 
 def rerun_executable() -> str:

@@ -23,9 +23,10 @@ import numpy as np
 
 from tether_bus import keys
 from tether_bus.agentwire import NoCommand, answer_of
-from tether_bus.codec import WireError, decode
+from tether_bus.codec import decode
 from tether_bus.hostwire import commands_from
 from tether_core.controllers import Command
+from tether_core.errors import WireError
 from tether_schemas.wire import HostCommandMsg
 
 MAX_KEY_IN_EVENT = 200

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tether_core.errors import ScenarioError, TetherError
+from tether_core.errors import RunDirectoryError, TetherError
 from tether_core.metrics import summarize
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import task_error_for, tolerance_of
@@ -22,11 +22,12 @@ def finish_from_log(path: Path, reason: str) -> dict[str, Any]:
 
     log_path = path / LOG_NAME
     if not log_path.exists():
-        raise ScenarioError(f"{path}: no {LOG_NAME}: the run finished normally, or never started.")
+        raise RunDirectoryError(
+            f"{path}: no {LOG_NAME}: the run finished normally, or never started.")
     scenario = load_scenario(path / "scenario.json")
     log = read_log(log_path)
     if len(log.t) == 0:
-        raise ScenarioError(f"{path}: the tick log holds no complete state.")
+        raise RunDirectoryError(f"{path}: the tick log holds no complete state.")
     heading = task_error_for(scenario).heading_errors(log.pose[-1])
     metrics = summarize(log.t, log.series, heading, tolerance_of(scenario),
                         scenario.task.kind)

@@ -18,7 +18,7 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
-from tether_core.errors import ScenarioError
+from tether_core.errors import RunDirectoryError
 from tether_core.metrics import SERIES
 from tether_world.ticklog import LOG_NAME, TickLog, read_log
 
@@ -53,9 +53,9 @@ class RunDirectory:
     def create(cls, path: Path, *, force: bool = False) -> RunDirectory:
         """Make the folder; refuse one that already holds a run unless ``force``."""
         if path.exists() and not path.is_dir():
-            raise ScenarioError(f"--out {path} exists and is not a directory.")
+            raise RunDirectoryError(f"--out {path} exists and is not a directory.")
         if not force and any((path / f).exists() for f in RUN_FILES):
-            raise ScenarioError(
+            raise RunDirectoryError(
                 f"--out {path} already holds a run; choose another folder or pass --force."
             )
         path.mkdir(parents=True, exist_ok=True)
@@ -67,7 +67,7 @@ class RunDirectory:
     def open(cls, path: Path) -> RunDirectory:
         """Reopen a folder made by :meth:`create` (by another process), appending events."""
         if not path.is_dir():
-            raise ScenarioError(f"--out {path} is not a directory.")
+            raise RunDirectoryError(f"--out {path} is not a directory.")
         run = cls(path)
         run._events = (path / "events.jsonl").open("a", encoding="utf-8")
         return run

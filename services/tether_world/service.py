@@ -14,6 +14,7 @@ import collections
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,16 +22,17 @@ import numpy as np
 
 from tether_bus import keys
 from tether_bus.agentwire import sensor_message, sensor_payloads
-from tether_bus.codec import WireError, decode, pack, pack_arrays
+from tether_bus.codec import decode, pack, pack_arrays
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import host_sensor_message
+from tether_core.errors import WireError
 from tether_core.reading import BatchReading, from_readings
 from tether_schemas.wire import ControlMsg, CtlMsg, EventMsg
 from tether_world.clock import Clock
-from tether_world.faults import TickFaults
+from tether_world.faults import Readings, TickFaults
 from tether_world.history import History
 from tether_world.inbox import CommandInbox
-from tether_world.lockstep import Answers, LockStep, Readings
+from tether_world.lockstep import Answers, LockStep
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation
 
@@ -143,9 +145,10 @@ class World:
             self._stop(msg.reason or "stopped by an operator (tether ctl)")
             return True, "stopping"
         clock = self.clock
-        done = {"pause": clock.pause, "resume": clock.resume,
-                "step": lambda: clock.step(msg.n),
-                "rate": lambda: clock.set_rate(msg.factor)}[msg.op]()
+        actions: dict[str, Callable[[], str]] = {
+            "pause": clock.pause, "resume": clock.resume, "step": lambda: clock.step(msg.n),
+            "rate": lambda: clock.set_rate(msg.factor)}
+        done = actions[msg.op]()
         return True, done
 
     def ctl_reply(self, ok: bool, message: str) -> dict[str, Any]:

@@ -28,7 +28,7 @@ The per-agent sums add the neighbours one by one, left to right, in both.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import ClassVar, Self
 
 import numpy as np
 from pydantic import Field
@@ -56,12 +56,11 @@ class JiEgerstedtParams(tether.Params):
         "sensed neighbour), the law Ji and Egerstedt improve on; it may disconnect.")
 
 
-class JiEgerstedt(tether.Controller):
+class JiEgerstedt(tether.Controller[JiEgerstedtParams]):
     """Ji and Egerstedt's connectivity-preserving rendezvous: u_i = -gain sum_j w_ij (x_i -
     x_j) with the edge tension w_ij = (2 Delta - |x_ij|) / (Delta - |x_ij|)^2 over the links
     of the initial graph (Delta = sensing_radius - margin). phi is sum_j V_ij."""
 
-    Params: ClassVar[type[tether.Params]] = JiEgerstedtParams
     dynamics: ClassVar[tuple[str, ...]] = ("single_integrator",)
 
     def __init__(self, agent: tether.AgentInfo, params: JiEgerstedtParams) -> None:
@@ -75,7 +74,7 @@ class JiEgerstedt(tether.Controller):
 
     def link(self, ids: Sequence[str], distance: np.ndarray) -> list[bool]:
         """Which of these neighbours are links (updating the links with this reading)."""
-        p: JiEgerstedtParams = self.params
+        p = self.params
         if not p.tension:
             return [True] * len(ids)
         reach = self.delta if self._first else self.delta - p.hysteresis
@@ -92,21 +91,18 @@ class JiEgerstedt(tether.Controller):
         return tether.Command(control=(control[0, 0], control[0, 1]), phi=phi[0])
 
     @classmethod
-    def step_batch(cls, controllers: Sequence[tether.Controller],
+    def step_batch(cls, controllers: Sequence[Self],
                    batch: tether.Batch) -> tuple[np.ndarray, np.ndarray]:
-        b = batch.readings
-        ids = [batch.agent_ids[j] for j in b.neighbor.tolist()]
-        starts = b.starts.tolist()
+        ids = [batch.agent_ids[j] for j in batch.neighbor.tolist()]
+        starts = batch.starts.tolist()
         per_agent = [ids[starts[r]:starts[r + 1]] for r in range(len(batch))]
-        return _commands(controllers, per_agent, b.neighbor_rel, b.starts)
+        return _commands(controllers, per_agent, batch.neighbor_rel, batch.starts)
 
 
-def _commands(controllers: Sequence[tether.Controller], ids: Sequence[Sequence[str]],
+def _commands(agents: Sequence[JiEgerstedt], ids: Sequence[Sequence[str]],
               rel: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The commands (n, 2) and phi (n,) of n agents; agent r's neighbours are the rows
     starts[r]:starts[r + 1] of ``rel`` (p_j - p_i), named ``ids[r]``."""
-    agents = [c for c in controllers if isinstance(c, JiEgerstedt)]
-    assert len(agents) == len(controllers)
     counts = np.diff(starts)
     x, y = rel[:, 0], rel[:, 1]
     d = np.sqrt(x * x + y * y)

@@ -33,7 +33,6 @@ A plain ``step`` only: the default ``step_batch`` calls it agent by agent.
 from __future__ import annotations
 
 import math
-from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
@@ -71,12 +70,10 @@ def _limit(v: np.ndarray, vmax: float) -> np.ndarray:
     return v * (vmax / speed) if speed > vmax else v
 
 
-class LeaderFollower(tether.Controller):
+class LeaderFollower(tether.Controller[LeaderFollowerParams]):
     """Leader-follower: informed agents drive to a goal, everyone keeps its initial links by
     Ji and Egerstedt's edge tension and its spacing; seeded exploration noise from
     agent.rng."""
-
-    Params: ClassVar[type[tether.Params]] = LeaderFollowerParams
 
     def __init__(self, agent: tether.AgentInfo, params: LeaderFollowerParams) -> None:
         super().__init__(agent, params)
@@ -91,7 +88,7 @@ class LeaderFollower(tether.Controller):
         self.links: set[str] | None = None  # set at the first reading
 
     def step(self, reading: tether.Reading) -> tether.Command:
-        p: LeaderFollowerParams = self.params
+        p = self.params
         rel = reading.neighbor_rel
         d = np.sqrt((rel * rel).sum(axis=1))
         if self.links is None:
