@@ -5,7 +5,7 @@
 # hash the lock names, whatever the registry has released since; the example
 # controllers (examples/controllers) are installed too. uv itself comes at the version
 # and hashes of deploy/uv.txt. Output goes to .venv/install.log, shown if it fails.
-# Refresh the lock: bash deploy/lock.sh (docs/development.md).
+# Refresh the lock: bash deploy/lock.sh (README.md, Development).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3}

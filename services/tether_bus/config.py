@@ -93,6 +93,22 @@ def zenoh_config(options: ZenohOptions) -> Any:
     return conf
 
 
+def listen_endpoints(options: ZenohOptions, mode: str = "peer") -> list[str]:
+    """Where a session of ``mode`` made from ``options`` listens, as zenoh will see it."""
+    listen = json.loads(zenoh_config(options).get_json("listen/endpoints"))
+    if isinstance(listen, dict):  # zenoh's per-mode form
+        listen = listen.get(mode, [])
+    return [str(e) for e in listen] if isinstance(listen, list) else [str(listen)]
+
+
+def access_control_on(options: ZenohOptions) -> bool:
+    """Whether the configuration enables zenoh's access control."""
+    try:
+        return bool(json.loads(zenoh_config(options).get_json("access_control/enabled")))
+    except Exception:  # zenoh.ZError: no such key in this configuration
+        return False
+
+
 def fast_publisher(session: Any, key: str) -> Any:
     """A publisher for lock-step traffic: sent at once (express), never dropped (BLOCK)."""
     import zenoh

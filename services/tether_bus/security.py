@@ -221,3 +221,37 @@ def write_secrets(directory: Path, run: str, members: list[Member], endpoint: st
         _write_private(clients[user], json.dumps(
             client_config(endpoint, user, password, connect_timeout), indent=1))
     return SecretFiles(directory, router, clients)
+
+
+# -- runs without access control ------------------------------------------------------------
+
+LOOPBACK_HOSTS = ("localhost", "::1")
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether ``endpoint`` (``tcp/HOST:PORT``, zenoh's form) listens on this machine only: a
+    loopback address, or a unix socket; ``0.0.0.0`` and ``[::]`` are every interface."""
+    proto, _, rest = endpoint.partition("/")
+    if proto.startswith("unixsock"):
+        return True
+    address = rest.split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
+    return address in LOOPBACK_HOSTS or address.startswith("127.")
+
+
+def exposed(endpoints: Iterable[str]) -> list[str]:
+    """The endpoints that other machines may reach."""
+    return [e for e in endpoints if not is_loopback(e)]
+
+
+def unauthenticated_warning(endpoints: Iterable[str], who: str) -> str | None:
+    """One line for a session that listens beyond loopback with no access control, or None.
+
+    Malformed traffic cannot harm a run (every message is validated where it is received),
+    but a well-formed one can: without ``--secure`` any process that reaches the port may
+    publish a run's control messages or an agent's commands (docs/architecture.md)."""
+    reachable = exposed(endpoints)
+    if not reachable:
+        return None
+    return (f"warning: {who} listens on {', '.join(reachable)} without access control: any "
+            "process that reaches it can publish on this run's keys (commands, stop). Use "
+            "--secure, or a zenoh config with access_control (docs/architecture.md).")

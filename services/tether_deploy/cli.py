@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from tether_core.errors import DeployError, InputError, SimulationError, TetherError, UsageError
-from tether_deploy.hosts import HostsFile, check_against, load_hosts
+from tether_deploy.hosts import HostsFile, check_against, load_hosts, open_listeners
 from tether_deploy.plan import Plan, make_plan, recorder_dir, targets_of
 from tether_deploy.transport import Target
 
@@ -63,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         hosts = load_hosts(args.hosts)
         if args.command == "up":
             plan, scenario = _plan(args, hosts)
+            for warning in open_listeners(hosts):
+                print(f"tether-deploy: {warning}", file=sys.stderr)
             if args.print_only:
                 print_commands(plan, scenario)
                 return EXIT_OK

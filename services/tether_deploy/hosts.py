@@ -15,12 +15,12 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from tether_bus.security import is_loopback, unauthenticated_warning
 from tether_core.errors import HostsError, Problem
 
 MAX_FILE_BYTES = 1024 * 1024
 DEFAULT_ROOT = "/tmp/tether-deploy"
 DEFAULT_ROUTER_PORT = 7447
-LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
 
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 ENDPOINT_RE = r"^(tcp|udp|tls|quic|ws)/.+:\d{1,5}$"
@@ -212,7 +212,7 @@ def _cross_checks(h: HostsFile) -> list[Problem]:
         problems.append(Problem(f"hosts.{rh}.address", "required for the router's host (a "
                                 "netns host has no name others can resolve), or give "
                                 "router.connect"))
-    elif _loopback(router_connect(h)):
+    elif is_loopback(router_connect(h)):
         far = sorted({name for _, name in refs[1:]
                       if name is not None and not _shares_loopback(h, rh, name)})
         if far:
@@ -238,15 +238,24 @@ def _peer_listeners(h: HostsFile, service_hosts: list[str]) -> list[Problem]:
             for n in sorted(set(service_hosts)) if not h.hosts[n].listen]
 
 
-def _loopback(endpoint: str) -> bool:
-    address = endpoint.split("/", 1)[1].rsplit(":", 1)[0]
-    return address in LOOPBACK or address.startswith("127.")
-
-
 def _shares_loopback(h: HostsFile, router_host: str | None, other: str) -> bool:
     if router_host is None or other == router_host:
         return True  # an external router on loopback: the user's call
     return h.hosts[router_host].local and h.hosts[other].local
+
+
+def open_listeners(h: HostsFile) -> list[str]:
+    """Warnings for the sessions this deployment starts that listen beyond loopback with no
+    zenoh config of their host (hence no access control): the router, and peers."""
+    out = []
+    if h.router.host is not None and not h.hosts[h.router.host].zenoh_config:
+        listen = h.router.listen or (f"tcp/[::]:{h.router.port}",)
+        out.append(unauthenticated_warning(listen, f"the router on {h.router.host}"))
+    if h.mode == "peer":
+        for name, host in sorted(h.hosts.items()):
+            if not host.zenoh_config:
+                out.append(unauthenticated_warning(host.listen, f"the peers on {name}"))
+    return [w for w in out if w is not None]
 
 
 def router_connect(h: HostsFile) -> str:

@@ -124,6 +124,8 @@ def main(args: argparse.Namespace) -> int:
     if external is None:
         _say(err, "--external: expected agent ids, comma-separated, e.g. --external u0,u3")
         return EXIT_BAD_INPUT
+    if not args.secure and not args.inprocess:
+        _warn_if_open(args, err)
     if args.attach or args.expect_recorder:
         return _attach_main(args, err)
     problem = _distributed_only_problem(args, external)
@@ -245,6 +247,22 @@ def _distributed_only_problem(args: argparse.Namespace, external: list[str]) -> 
                 "command keys), which the world does not serve with --wire per-host; drop "
                 "--wire per-host")
     return ""
+
+
+def _warn_if_open(args: argparse.Namespace, err: Console) -> None:
+    """One line if this run's sessions listen beyond loopback with no access control."""
+    from tether_bus.config import access_control_on, listen_endpoints
+    from tether_bus.security import unauthenticated_warning
+
+    options = ZenohOptions.from_args(args)
+    try:
+        endpoints = listen_endpoints(options, args.mode or "peer")
+    except Exception:  # a bad config file: opening the session will say why
+        return
+    if not access_control_on(options):
+        warning = unauthenticated_warning(endpoints, "this run")
+        if warning:
+            _say(err, warning)
 
 
 def _secure_problem(args: argparse.Namespace) -> str:

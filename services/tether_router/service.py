@@ -10,14 +10,14 @@ too, so that the log tells which services of which run were reachable here.
 
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
 from typing import Any, TextIO
 
 from tether_bus import keys
-from tether_bus.config import ZenohOptions, open_session, zenoh_config
+from tether_bus.config import ZenohOptions, access_control_on, listen_endpoints, open_session
+from tether_bus.security import unauthenticated_warning
 
 
 def stamp() -> str:
@@ -66,14 +66,6 @@ class Visitors:
         self.log(f"{what} {sample.key_expr}")
 
 
-def listen_endpoints(options: ZenohOptions) -> str:
-    """Where the router listens, as zenoh will see it (a list, or a mapping per mode)."""
-    listen = json.loads(zenoh_config(options).get_json("listen/endpoints"))
-    if isinstance(listen, dict):
-        listen = listen.get("router", listen)
-    return ", ".join(listen) if isinstance(listen, list) else str(listen)
-
-
 def serve(options: ZenohOptions, *, tokens: bool = True, out: TextIO | None = None,
           stop: threading.Event | None = None) -> int:
     """Route until SIGINT or SIGTERM (or ``stop`` is set); 0 after a clean stop."""
@@ -94,7 +86,12 @@ def serve(options: ZenohOptions, *, tokens: bool = True, out: TextIO | None = No
             if tokens:
                 listeners.append(session.liveliness().declare_subscriber(
                     keys.alive_all("*"), visitors.on_token, history=True))
-            log(f"zid {session.info.zid()} listening on {listen_endpoints(options)}")
+            endpoints = listen_endpoints(options, "router")
+            log(f"zid {session.info.zid()} listening on {', '.join(endpoints)}")
+            if not access_control_on(options):
+                warning = unauthenticated_warning(endpoints, "the router")
+                if warning:
+                    print(f"tether router: {warning}", file=sys.stderr, flush=True)
             while not stop.wait(0.5):  # wakes for signals: SIGTERM raises SystemExit here
                 pass
         except KeyboardInterrupt:
