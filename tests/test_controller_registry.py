@@ -142,3 +142,21 @@ def test_the_readme_controller_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     sim, outcome = run_inprocess(parse_scenario(doc))
     assert outcome.status == "completed" and outcome.metrics["controller_errors"] == 0
     assert sim.trajectory()["control"].any()
+
+
+def test_a_package_beside_the_scenario_is_not_imported_and_the_error_says_what_to_do(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "my_pkg").mkdir()
+    (tmp_path / "my_pkg" / "__init__.py").write_text("")
+    (tmp_path / "my_pkg" / "laws.py").write_text(
+        "import tether\n\nclass Still(tether.Controller):\n"
+        "    def step(self, reading):\n        return tether.Command(control=(0.0, 0.0))\n")
+    doc = short()
+    doc["task"] = {"kind": "free", "controller": {"use": "my_pkg.laws:Still"}}
+    monkeypatch.delenv("PYTHONPATH")
+    lines = refused(doc, tmp_path)
+    assert lines[0].startswith("task.controller.use: cannot import 'my_pkg.laws'")
+    assert "pip install -e DIR" in lines[0] and "PYTHONPATH=DIR" in lines[0]
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))  # as the message says
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    assert tether("validate", str(tmp_path / "s.json")).returncode == 0

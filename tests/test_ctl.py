@@ -126,13 +126,14 @@ def test_with_secure_only_the_operator_may_control_the_run(tmp_path: Path) -> No
         assert operator.returncode == 0 and "running at tick" in operator.stdout, operator
         stopped = tether("ctl", run_id, "stop", "enough", "-c", str(secrets / "operator.json5"))
         assert stopped.returncode == 0 and "stopping" in stopped.stdout
-        assert run.wait(timeout=60) == 1  # stopped early: not a completed run
+        assert run.wait(timeout=60) == 0  # an operator's stop is what was asked: no failure
     finally:
         if run.poll() is None:
             run.kill()
             run.wait()
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "stopped" and metrics["stop_reason"] == "enough"
+    assert metrics["stopped_by"] == "operator"
     router_log = (out / "logs" / "router.log").read_text()
     assert any("Username(agent-r0)" in x and "is unauthorized to" in x and "ctl" in x
                for x in router_log.splitlines())

@@ -80,3 +80,16 @@ def test_finish_writes_the_run_directory_from_the_log(tmp_path: Path) -> None:
     assert not (tmp_path / LOG_NAME).exists()
     with pytest.raises(RunDirectoryError, match=r"no ticks\.log"):
         finish_from_log(tmp_path, "again")
+
+
+def test_tether_finish_says_a_complete_directory_is_complete(tmp_path: Path) -> None:
+    from runkit import tether
+
+    crashed_run(tmp_path, 5)
+    first = tether("finish", str(tmp_path))
+    assert first.returncode == 0 and "finished from its tick log" in first.stdout
+    again = tether("finish", str(tmp_path))  # as after Ctrl-C or a kill -9 of one of them
+    assert again.returncode == 0, again.stderr
+    assert "complete already (status crashed): nothing to finish" in again.stdout
+    empty = tether("finish", str(tmp_path / "nothing"))
+    assert empty.returncode == 2 and "not a run directory" in empty.stderr

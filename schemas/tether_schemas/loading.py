@@ -146,6 +146,12 @@ def _parse_json(text: str, source: str) -> object:
         raise _fail(f"JSON value error: {e}", source) from None
 
 
+def parse_yaml(text: str, source: str = "") -> object:
+    """YAML text as Python objects, safely; ScenarioInvalid with the line and column of a
+    syntax error (also for other YAML files of Tether's: hosts files, campaigns)."""
+    return _parse_yaml(text, source)
+
+
 def _parse_yaml(text: str, source: str) -> object:
     loader = None
     try:

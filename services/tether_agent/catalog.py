@@ -29,6 +29,16 @@ def describe(name: str, target: str) -> dict[str, Any]:
             "params": cls.Params.model_json_schema()}
 
 
+def _kind(schema: dict[str, Any]) -> str:
+    """A param's JSON Schema type as a reader wants it: the values of an enum, else the
+    type (``"paper" | "reverse" | null`` rather than ``string | null``)."""
+    if "enum" in schema:
+        return " | ".join(json.dumps(v) for v in schema["enum"])
+    if "const" in schema:
+        return json.dumps(schema["const"])
+    return str(schema.get("type", "?"))
+
+
 def main(args: argparse.Namespace) -> int:
     entries = {name: describe(name, target) for name, target in sorted(installed().items())}
     if args.json:
@@ -44,7 +54,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"    dynamics: {', '.join(e['dynamics'])}{tasks}")
         for key, prop in e["params"].get("properties", {}).items():
             default = f" = {prop['default']!r}" if "default" in prop else ""
-            kind = prop.get("type") or " | ".join(str(x.get("type", x.get("enum", "?")))
-                                                  for x in prop.get("anyOf", []))
+            kind = " | ".join(_kind(x) for x in prop.get("anyOf", [prop]))
             print(f"    params.{key}: {kind}{default}  {prop.get('description', '')}".rstrip())
     return 0

@@ -54,10 +54,20 @@ def load_class(use: str) -> type[Controller[Any]]:
     if ":" not in target:
         known = ", ".join(sorted(names)) or "none"
         raise LookupError(f"{use!r} is not an installed controller (installed: {known}) "
-                          "nor an import path package.module:ClassName")
+                          "nor an import path package.module:ClassName; names come from "
+                          "installed packages (Tether's examples: pip install -e "
+                          "examples/controllers)")
     module_name, _, attr = target.partition(":")
     try:
         module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        top = (exc.name or module_name).split(".")[0]
+        raise LookupError(
+            f"cannot import {module_name!r} for {use!r}: no module named {exc.name!r}. Tether "
+            f"imports controllers as Python does, from the installed packages and PYTHONPATH "
+            f"(not from the scenario's folder): install the package that holds {top!r} "
+            f"(pip install -e DIR), or put the folder that holds {top}/ on PYTHONPATH "
+            f"(PYTHONPATH=DIR tether run ...)") from None
     except Exception as exc:  # users' modules may raise anything on import
         raise LookupError(f"cannot import {module_name!r} for {use!r}: "
                           f"{type(exc).__name__}: {exc}") from None

@@ -115,6 +115,9 @@ readme = "README.md"
 requires-python = ">=3.11"
 dependencies = ["tether-cosim"]
 
+[project.optional-dependencies]
+test = ["pytest"]   # pip install -e '.[test]': the unit tests in tests/
+
 [project.entry-points."tether.controllers"]
 $name = "$pkg.law:$Class"
 
@@ -241,7 +244,7 @@ tether run $name/scenario.yaml         # run it distributed; --inprocess for the
 ```
 
 `tether controllers` lists it with its parameters; `python -m pytest $name/tests` runs
-its unit tests. Without installing it, `PYTHONPATH=$name tether validate
+its unit tests (pytest comes with the test extra: `pip install -e '$name[test]'`). Without installing it, `PYTHONPATH=$name tether validate
 $name/scenario.yaml` works too (the scenario names the class by import path).
 Write the law in `$pkg/law.py`; Tether's docs/controllers.md says what a controller may
 read and why it must not read the wall clock or global random state.

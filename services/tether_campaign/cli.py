@@ -199,14 +199,14 @@ def _client(args: argparse.Namespace, say: Any) -> Iterator[Any]:
     if args.scheduler:
         with Client(args.scheduler, timeout=30) as client:
             n = len(client.scheduler_info(n_workers=-1)["workers"])
-            say(f"Dask cluster {args.scheduler}: {n} workers")
+            say(f"Dask cluster {args.scheduler}: {n} worker{'s' if n != 1 else ''}")
             yield client
         return
     n = args.workers or os.cpu_count() or 1
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                       dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
-        say(f"Dask LocalCluster: {n} workers")
+        say(f"Dask LocalCluster: {n} worker{'s' if n != 1 else ''}")
         yield client
 
 

@@ -13,6 +13,7 @@ named), 130 Ctrl-C. docs/deploy.md explains the hosts file.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -21,7 +22,7 @@ from typing import TYPE_CHECKING
 from tether_core.errors import DeployError, InputError, SimulationError, TetherError, UsageError
 from tether_deploy.hosts import HostsFile, check_against, load_hosts, open_listeners
 from tether_deploy.plan import Plan, make_plan, recorder_dir, targets_of
-from tether_deploy.transport import Target
+from tether_deploy.transport import Target, default_python
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -60,15 +61,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        hosts = load_hosts(args.hosts)
         if args.command == "up":
-            plan, scenario = _plan(args, hosts)
+            hosts, scenario = _inputs(args)
+            plan = _plan(args, hosts, scenario)
             for warning in open_listeners(hosts):
                 print(f"tether-deploy: {warning}", file=sys.stderr)
             if args.print_only:
                 print_commands(plan, scenario)
                 return EXIT_OK
             return _up(plan, scenario, args.quiet, args.hosts)
+        hosts = load_hosts(args.hosts)
     except InputError as exc:
         for line in exc.lines():
             print(line, file=sys.stderr)
@@ -94,11 +96,30 @@ def main(argv: list[str] | None = None) -> int:
     return EXIT_OK
 
 
-def _plan(args: argparse.Namespace, hosts: HostsFile) -> tuple[Plan, Scenario]:
-    from tether_orchestrator.runid import new_run_id
+def _inputs(args: argparse.Namespace) -> tuple[HostsFile, Scenario]:
+    """The hosts file and the scenario, checked against each other: every problem of both
+    files at once (InputError), not only the first file's."""
     from tether_schemas.loading import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    problems: list[str] = []
+    hosts: HostsFile | None = None
+    scenario: Scenario | None = None
+    try:
+        hosts = load_hosts(args.hosts)
+    except InputError as exc:
+        problems += exc.lines()
+    try:
+        scenario = load_scenario(args.scenario)
+    except InputError as exc:
+        problems += exc.lines()
+    if problems or hosts is None or scenario is None:
+        raise InputError(problems)
+    return hosts, scenario
+
+
+def _plan(args: argparse.Namespace, hosts: HostsFile, scenario: Scenario) -> Plan:
+    from tether_orchestrator.runid import new_run_id
+
     groups = check_against(hosts, scenario.agent_ids, str(args.hosts))
     run_id = args.run or new_run_id(scenario.name)
     if not all(c.isalnum() or c in "_-" for c in run_id):
@@ -110,7 +131,7 @@ def _plan(args: argparse.Namespace, hosts: HostsFile) -> tuple[Plan, Scenario]:
         out = str(Path(out).resolve())  # the world's host shares this file system
     # Started by `up`, the world hears the start within two stages' time-outs.
     start_timeout = None if args.print_only else 2 * hosts.startup_timeout + 30
-    return make_plan(hosts, groups, run_id, out, start_timeout), scenario
+    return make_plan(hosts, groups, run_id, out, start_timeout)
 
 
 def _up(plan: Plan, scenario: Scenario, quiet: bool, hosts_file: Path) -> int:
@@ -137,7 +158,7 @@ def _up(plan: Plan, scenario: Scenario, quiet: bool, hosts_file: Path) -> int:
     if recording is not None and plan.hosts.recorder is not None:
         say(f"recording: {plan.hosts.recorder.host}:{recording}/recording.rrd")
     if plan.stage(0):
-        say(f"the router keeps running; stop it with: tether-deploy down {hosts_file}")
+        say(f"the router keeps running; stop it with: {_myself()} down {hosts_file}")
     status = metrics.get("status")
     if status != "completed":
         print(f"tether-deploy: the run {status} at tick {metrics.get('ticks')}: "
@@ -159,6 +180,15 @@ def _status(targets: list[Target]) -> int:
         say(f"{target.name} ({target.describe()}): "
             f"{', '.join(running) or 'nothing running'}; logs in {target.directory}")
     return EXIT_FAILED if failed else EXIT_OK
+
+
+def _myself() -> str:
+    """How this command was called (deploy/tether-deploy, or python -m tether_deploy), so
+    that a printed command works when pasted: tether-deploy is not on PATH."""
+    argv0 = sys.argv[0]
+    if argv0.endswith("tether-deploy"):
+        return shlex.quote(os.path.relpath(argv0) if os.path.isabs(argv0) else argv0)
+    return f"{shlex.quote(sys.executable)} -m tether_deploy"
 
 
 def print_commands(plan: Plan, scenario: Scenario) -> None:
@@ -185,5 +215,5 @@ def print_commands(plan: Plan, scenario: Scenario) -> None:
             print(shlex.join(s.argv))
     expect = " --expect-recorder" if plan.hosts.recorder else ""
     print(f"\n# 4. from any machine that reaches the router at {plan.connect}:")
-    print(f"tether run ./{local} --attach --run {plan.run_id}{expect} -m client "
-          f"-e {plan.connect}")
+    print(f"{shlex.quote(plan.hosts.python or default_python())} -m tether_cli.main run "
+          f"./{local} --attach --run {plan.run_id}{expect} -m client -e {plan.connect}")

@@ -12,11 +12,11 @@ import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from tether_bus.security import is_loopback, unauthenticated_warning
-from tether_core.errors import HostsError, Problem
+from tether_core.errors import HostsError, Problem, ScenarioError
+from tether_schemas.loading import parse_yaml
 
 MAX_FILE_BYTES = 1024 * 1024
 DEFAULT_ROOT = "/tmp/tether-deploy"
@@ -175,9 +175,13 @@ def load_hosts(path: str | Path) -> HostsFile:
     if len(raw) > MAX_FILE_BYTES:
         raise HostsError("file larger than 1 MiB; that is not a hosts file", source)
     try:
-        data = yaml.safe_load(raw.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise HostsError(f"not YAML: {str(exc).splitlines()[0]}", source) from None
+        data = parse_yaml(raw.decode("utf-8"), source)
+    except UnicodeDecodeError as exc:
+        raise HostsError(f"not YAML: not UTF-8 text ({exc.reason} at byte {exc.start})",
+                         source) from None
+    except ScenarioError as exc:  # the YAML's own error, with its line and column
+        raise HostsError([Problem("", f"not YAML: {p.message}") for p in exc.problems],
+                         source) from None
     if not isinstance(data, dict):
         raise HostsError("expected a mapping with hosts, router, world and agents", source)
     try:

@@ -56,7 +56,7 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--at", type=int, default=None, metavar="TICK",
                         help="the tick of --run to use (default: its last)")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
-                        help="PNG to write (default: field-ID.png here, or "
+                        help="PNG to write (default: runs/field-SCENARIO-ID.png, or "
                              "DIR/figures/field-ID-tTICK.png with --run); the Rerun "
                              "recording goes next to it as .rrd")
     parser.add_argument("--resolution", type=int, default=200, metavar="N",
@@ -93,7 +93,8 @@ def field_main(args: argparse.Namespace) -> int:
     except TetherError as exc:
         return _fail("field", str(exc))
     out = args.out or (args.run / "figures" / f"field-{args.agent}-t{tick}.png"
-                       if args.run is not None else Path(f"field-{args.agent}.png"))
+                       if args.run is not None
+                       else Path("runs") / f"field-{scenario.name}-{args.agent}.png")
     return _draw(scenario, args, viewer, tick, pose, out)
 
 

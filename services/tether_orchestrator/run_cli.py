@@ -6,6 +6,7 @@ import argparse
 import time
 from contextlib import ExitStack
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 
@@ -191,11 +192,20 @@ def _run_and_report(args: argparse.Namespace, err: Console, scenario, run: RunDi
         _say(err, f"Interrupted at tick {outcome.metrics['ticks']}; the run directory holds "
                   f"every tick up to it: {out}")
         return EXIT_INTERRUPTED
-    if outcome.status != "completed":
-        _say(err, f"The run {outcome.status} at tick {outcome.metrics['ticks']}: "
-                  f"{outcome.metrics.get('stop_reason', '')}")
-        return EXIT_FAILED
-    return 0
+    return _exit_code(outcome.status, outcome.metrics, err)
+
+
+def _exit_code(status: str, metrics: dict[str, Any], err: Console) -> int:
+    """0 for a completed run and for one an operator stopped (`tether ctl RUN stop`: what
+    was asked for, not a failure); 1 for any other early end."""
+    if status == "completed":
+        return 0
+    reason = metrics.get("stop_reason", "")
+    if status == "stopped" and metrics.get("stopped_by") == "operator":
+        _say(err, f"The run was stopped by an operator at tick {metrics['ticks']}: {reason}")
+        return 0
+    _say(err, f"The run {status} at tick {metrics['ticks']}: {reason}")
+    return EXIT_FAILED
 
 
 def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # type: ignore[no-untyped-def]
@@ -340,7 +350,6 @@ def _attach_main(args: argparse.Namespace, err: Console) -> int:
         (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if not args.quiet:
         print_summary(metrics, where)
-    status = metrics.get("status")
-    if status == "completed":
-        return 0
-    return EXIT_INTERRUPTED if "Ctrl-C" in str(metrics.get("stop_reason", "")) else EXIT_FAILED
+    if "Ctrl-C" in str(metrics.get("stop_reason", "")):
+        return EXIT_INTERRUPTED
+    return _exit_code(str(metrics.get("status")), metrics, err)

@@ -1,5 +1,9 @@
-"""`tether finish DIR`: write the run directory of a run whose world or orchestrator died,
-from its tick log (every state up to the crash) and its scenario.json."""
+"""`tether finish DIR`: write the run directory of a run whose world and orchestrator both
+died, from its tick log (every state up to the crash) and its scenario.json.
+
+It is needed only then: after Ctrl-C, a SIGTERM, or a kill -9 of either one alone, the
+one left (the world, or the orchestrator from the world's tick log) finishes the run
+directory itself, and ``tether finish`` says it is complete already."""
 
 from __future__ import annotations
 
@@ -22,8 +26,10 @@ def finish_from_log(path: Path, reason: str) -> dict[str, Any]:
 
     log_path = path / LOG_NAME
     if not log_path.exists():
-        raise RunDirectoryError(
-            f"{path}: no {LOG_NAME}: the run finished normally, or never started.")
+        if not (path / "scenario.json").exists():
+            raise RunDirectoryError(f"{path}: no scenario.json: not a run directory.")
+        raise RunDirectoryError(f"{path}: no {LOG_NAME} and no trajectory.npz: the run never "
+                                "started (or its tick log was removed).")
     scenario = load_scenario(path / "scenario.json")
     log = read_log(log_path)
     if len(log.t) == 0:
@@ -44,12 +50,30 @@ def finish_from_log(path: Path, reason: str) -> dict[str, Any]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Write the run directory of a crashed run from its tick log (ticks.log): needed only "
+        "when the world and the orchestrator (tether run) both died, e.g. a kill -9 of both or "
+        "a power cut; after Ctrl-C, a SIGTERM or a kill -9 of only one of them the run "
+        "directory is complete already, and this says so.")
+    parser.epilog = ("exit codes: 0 finished, or complete already; 2 not a run directory, or "
+                     "one with no tick log to finish from")
     parser.add_argument("run_dir", type=Path, help="the run directory of a crashed run")
     parser.add_argument("--reason", default="finished from the tick log after a crash",
                         help="why the run stopped, for metrics.json and events.jsonl")
 
 
+def complete(path: Path) -> bool:
+    """Whether ``path`` holds a finished run already (its arrays, and no tick log)."""
+    return (not (path / LOG_NAME).exists()
+            and all((path / name).exists() for name in ("trajectory.npz", "metrics.json")))
+
+
 def main(args: argparse.Namespace) -> int:
+    if complete(args.run_dir):
+        status = json.loads((args.run_dir / "metrics.json").read_text()).get("status")
+        print(f"{args.run_dir} is complete already (status {status}): nothing to finish. "
+              "`tether finish` is needed only when the world and the orchestrator both died.")
+        return 0
     try:
         metrics = finish_from_log(args.run_dir, args.reason)
     except TetherError as exc:

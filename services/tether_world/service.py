@@ -95,6 +95,7 @@ class World:
         self.clock = Clock(sim.scenario.time.realtime)
         self.clock.watch_stop(lambda: self.inbox.stop_reason is not None)
         self.phase = "waiting"  # then running, then stopped
+        self.stopped_by: str | None = None  # who asked: "operator" (tether ctl) or "orchestrator"
         self._alive: set[str] = set()
         # (agent, alive) since the last tick, drained into events; appended on zenoh's threads
         self.liveliness_changes: collections.deque[tuple[str, bool]] = collections.deque()
@@ -114,10 +115,12 @@ class World:
             self.inbox.drop(str(sample.key_expr), "malformed")
             return
         if msg.kind == "stop":
-            self._stop(msg.reason or "stop requested")
+            self._stop(msg.reason or "stop requested", "orchestrator")
         self._start.set()  # a stop before the start must wake wait_for_start too
 
-    def _stop(self, reason: str) -> None:
+    def _stop(self, reason: str, by: str) -> None:
+        if self.inbox.stop_reason is None:
+            self.stopped_by = by
         self.inbox.request_stop(reason)
         self.clock.wake()  # a paused run too
         with self._alive_changed:
@@ -142,7 +145,7 @@ class World:
         if self.phase == "stopped":
             return False, "the run has ended"
         if msg.op == "stop":
-            self._stop(msg.reason or "stopped by an operator (tether ctl)")
+            self._stop(msg.reason or "stopped by an operator (tether ctl)", "operator")
             return True, "stopping"
         clock = self.clock
         actions: dict[str, Callable[[], str]] = {
@@ -336,6 +339,8 @@ def serve(
                 world.phase = "stopped"
                 outcome = lockstep.finish(status, reason, time.perf_counter() - started,
                                           "distributed", run_id=run_id,
-                                          commands_dropped=world.inbox.dropped_total)
+                                          commands_dropped=world.inbox.dropped_total,
+                                          **({"stopped_by": world.stopped_by}
+                                             if status == "stopped" and world.stopped_by else {}))
                 token.undeclare()
     return outcome
