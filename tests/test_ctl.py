@@ -85,13 +85,101 @@ def test_pause_step_rate_and_resume_keep_the_trajectory(tmp_path: Path,
     assert metrics["missed_deadlines"] == 0 and metrics["status"] == "completed"
 
 
-def test_ctl_of_a_run_that_does_not_exist_fails_within_its_timeout(
+def test_ctl_of_a_run_that_does_not_exist_says_so_after_its_timeout(
         router: Router) -> None:  # noqa: F811
     started = time.monotonic()
     done = ctl(router.endpoint, "no-such-run-1234", "status", timeout=2.0)
+    took = time.monotonic() - started
     assert done.returncode == 1
-    assert "no world of run no-such-run-1234 answered within 2 s" in done.stderr
-    assert time.monotonic() - started < 20.0  # 2 s, plus an interpreter's start-up
+    assert "no world of run no-such-run-1234 was seen within 2 s" in done.stderr
+    assert 2.0 <= took < 20.0  # the whole timeout (not 0.6 s), plus an interpreter's start
+
+
+class PausedRun:
+    """`tether run --paused` of four unicycles: alive, answering, until stopped."""
+
+    def __init__(self, tmp: Path, *flags: str) -> None:
+        tmp.mkdir(parents=True, exist_ok=True)
+        path = tmp / "s.yaml"
+        path.write_text(yaml.safe_dump(paper("unicycle_rendezvous", 5.0, agents=4)))
+        self.out = tmp / "run"
+        self.err = tmp / "run.err"
+        with self.err.open("w") as err:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
+                 str(self.out), "-q", "--no-recorder", "--paused", *flags], cwd=ROOT,
+                stderr=err, text=True)
+        wait_until(lambda: "is paused at tick 0" in self.err.read_text()
+                   or self.process.poll() is not None, 60, "the run to say how to reach it")
+        line = next(x for x in self.err.read_text().splitlines() if "is paused" in x)
+        self.run_id = line.split()[1]
+        self.reach = line.split(" step 1 ", 1)[1].split()  # e.g. ["-e", "tcp/127.0.0.1:N"]
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+
+def test_ctl_answers_every_time_from_every_topology(
+        tmp_path: Path, router: Router) -> None:  # noqa: F811
+    """Fresh sessions, as each `tether ctl` opens one: through one router (peer and client),
+    through a chain of two routers, and straight to the world's own port; 60 asks."""
+    from tether_bus.config import ZenohOptions
+    from tether_orchestrator.ctl import ask
+    from tether_schemas.wire import CtlReply
+
+    second = Router(tmp_path / "chain", connect=router.endpoint)
+    behind = PausedRun(tmp_path / "behind", "-e", router.endpoint)
+    direct = PausedRun(tmp_path / "direct")
+    try:
+        assert direct.reach[0] == "-e"
+        topologies = {
+            "peer via a router": (behind, ZenohOptions(connect=(router.endpoint,))),
+            "client via a router": (behind, ZenohOptions(mode="client",
+                                                         connect=(router.endpoint,))),
+            "peer via two routers": (behind, ZenohOptions(connect=(second.endpoint,))),
+            "client via two routers": (behind, ZenohOptions(mode="client",
+                                                            connect=(second.endpoint,))),
+            "peer to the world": (direct, ZenohOptions(connect=(direct.reach[1],))),
+        }
+        failures = []
+        for name, (run, options) in topologies.items():
+            for _ in range(12):
+                reply = ask(options, run.run_id, {"kind": "ctl", "op": "status"}, 10.0)
+                if not (isinstance(reply, CtlReply) and reply.state == "paused"):
+                    failures.append((name, reply))
+        assert not failures
+        # The command itself, as printed by the run, answers too.
+        shown = tether("ctl", direct.run_id, "status", *direct.reach)
+        assert shown.returncode == 0 and "paused at tick 0" in shown.stdout, shown.stderr
+        for run in (behind, direct):
+            stopped = tether("ctl", run.run_id, "stop", *(["-e", router.endpoint]
+                                                         if run is behind else run.reach))
+            assert stopped.returncode == 0, stopped.stderr
+            assert run.process.wait(timeout=60) == 0  # an operator's stop is no failure
+    finally:
+        behind.close()
+        direct.close()
+        second.stop()
+
+
+def test_a_paused_run_waits_at_tick_0_and_steps_from_there(tmp_path: Path) -> None:
+    run = PausedRun(tmp_path)
+    try:
+        assert status(run.reach[1], run.run_id) == ("paused", 0)
+        assert ctl(run.reach[1], run.run_id, "step", "3").returncode == 0
+        wait_until(lambda: status(run.reach[1], run.run_id) == ("paused", 3), 20,
+                   "3 ticks stepped from tick 0")
+        assert ctl(run.reach[1], run.run_id, "resume").returncode == 0
+        assert run.process.wait(timeout=60) == 0
+    finally:
+        run.close()
+    kinds = [e["kind"] for e in events(run.out) if e["kind"] in ("paused", "stepped", "resumed")]
+    assert kinds == ["paused", "stepped", "paused", "resumed"]
+    assert next(e for e in events(run.out) if e["kind"] == "paused")["tick"] == 0
+    doc = paper("unicycle_rendezvous", 5.0, agents=4)
+    assert_same_trajectory(run.out, doc)
 
 
 @pytest.mark.parametrize(("args", "why"), [

@@ -23,14 +23,17 @@ pytestmark = pytest.mark.e2e
 
 
 class Router:
-    """`python -m tether_router.cli` on a free loopback port, its stdout in a file."""
+    """`python -m tether_router.cli` on a free loopback port, its stdout in a file;
+    ``connect``: another router's endpoint, for a chain of routers."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, connect: str | None = None) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        tmp.mkdir(parents=True, exist_ok=True)
         self.log = tmp / "router.log"
+        chain = ["-e", connect] if connect else []
         with self.log.open("wb") as out:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "tether_router.cli", "-l", self.endpoint],
+                [sys.executable, "-m", "tether_router.cli", "-l", self.endpoint, *chain],
                 stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         wait_until(lambda: "listening on" in self.text(), 30, "the router to listen")
 

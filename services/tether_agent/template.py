@@ -244,8 +244,9 @@ tether run $name/scenario.yaml         # run it distributed; --inprocess for the
 ```
 
 `tether controllers` lists it with its parameters; `python -m pytest $name/tests` runs
-its unit tests (pytest comes with the test extra: `pip install -e '$name[test]'`). Without installing it, `PYTHONPATH=$name tether validate
-$name/scenario.yaml` works too (the scenario names the class by import path).
+its unit tests (pytest comes with the test extra: `pip install -e '$name[test]'`).
+Without installing it, `PYTHONPATH=$name tether validate $name/scenario.yaml` works too
+(the scenario names the class by import path).
 Write the law in `$pkg/law.py`; Tether's docs/controllers.md says what a controller may
 read and why it must not read the wall clock or global random state.
 '''

@@ -87,8 +87,8 @@ def grants(run: str, member: Member) -> Grants:
         return Grants(subscribe=(state, events),
                       tokens=(keys.alive(run, "recorder", "recorder"),),
                       watch=alive, query=history)
-    if member.role == "operator":
-        return Grants(query=(keys.ctl(run),))
+    if member.role == "operator":  # its world's token: is the run there at all?
+        return Grants(query=(keys.ctl(run),), watch=(keys.alive(run, "world", "world"),))
     if member.role == "orchestrator":
         return Grants(put=(control, events), listeners=(control, events),
                       subscribe=(state, events), watch=alive)

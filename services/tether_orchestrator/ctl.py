@@ -6,6 +6,14 @@ acknowledgement: `ctl` prints it, and exits 1 when no world of that run answers
 within ``--timeout`` (the run does not exist, has ended, or is out of reach).
 Pausing, stepping and the rate change when ticks happen, never what they
 compute (tether_world.clock).
+
+A session that has just opened does not know its routes yet: through a router, a
+peer's query found no queryable about half the time, and zenoh said so at once, not
+at the timeout (measured: 14 to 27 of 30 to 50 asks). So `ctl` first waits for the
+world's liveliness token (which also tells "no such run" from "a run that does not
+answer"), then asks again while the answer is "no queryable" (a query that reached no
+queryable was delivered to none, so asking again never runs a command twice), all
+within one ``--timeout``.
 """
 
 from __future__ import annotations
@@ -13,7 +21,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from typing import Any
+import threading
+import time
+from typing import Any, Literal
 
 from tether_bus import keys
 from tether_bus.codec import decode, pack
@@ -78,14 +88,47 @@ def _float(text: str) -> float:
         raise ValueError(f"rate FACTOR: expected a number, got {text!r}") from None
 
 
-def ask(options: ZenohOptions, run: str, msg: dict[str, Any], timeout: float) -> CtlReply | None:
-    """The world's reply to one command, or None if no world answered in time."""
+# Why no reply came: no world of the run was seen, or one was seen and did not answer.
+Unanswered = Literal["unseen", "silent"]
+RETRY_S = 0.02  # between two asks that found no queryable yet
+
+
+def ask(options: ZenohOptions, run: str, msg: dict[str, Any],
+        timeout: float) -> CtlReply | Unanswered:
+    """The world's reply to one command within ``timeout`` seconds, or why there was none
+    (WireError for a refusal)."""
+    deadline = time.monotonic() + timeout
     with open_session(options) as session:
-        for reply in session.get(keys.ctl(run), payload=pack(msg), timeout=timeout):
-            if reply.ok is None:
-                raise WireError(reply.err.payload.to_bytes().decode(errors="replace"))
-            return decode(reply.ok.payload.to_bytes(), CtlReply)
-    return None
+        if not _world_seen(session, run, deadline):
+            return "unseen"
+        retry = threading.Event()  # never set: its wait is the pause between two asks
+        while (remaining := deadline - time.monotonic()) > 0:
+            errors = []
+            for reply in session.get(keys.ctl(run), payload=pack(msg), timeout=remaining):
+                if reply.ok is not None:
+                    return decode(reply.ok.payload.to_bytes(), CtlReply)
+                errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+            if errors == ["Timeout"]:  # zenoh's own: the world got it and did not answer
+                return "silent"
+            if errors:
+                raise WireError("; ".join(errors))
+            retry.wait(min(RETRY_S, max(remaining, 0.0)))  # not routed yet: ask again
+    return "silent"
+
+
+def _world_seen(session: Any, run: str, deadline: float) -> bool:
+    """Whether the world's liveliness token of ``run`` is seen before ``deadline``."""
+    import zenoh
+
+    seen = threading.Event()
+
+    def on_token(sample: Any) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.set()
+
+    with session.liveliness().declare_subscriber(keys.alive(run, "world", "world"), on_token,
+                                                 history=True):
+        return seen.wait(max(deadline - time.monotonic(), 0.0))
 
 
 def describe(reply: CtlReply) -> list[str]:
@@ -111,9 +154,14 @@ def main(args: argparse.Namespace) -> int:
         print(f"tether ctl: the world of run {args.run} refused {args.op}: {exc}",
               file=sys.stderr)
         return EXIT_FAILED
-    if reply is None:
-        print(f"tether ctl: no world of run {args.run} answered within {args.timeout:g} s "
-              "(is the run going, and reachable with these zenoh flags?)", file=sys.stderr)
+    if reply == "unseen":
+        print(f"tether ctl: no world of run {args.run} was seen within {args.timeout:g} s: no "
+              "such run, or it has ended, or it is out of reach with these zenoh flags "
+              "(-m/-e/-c; `tether run` prints the endpoint of each run)", file=sys.stderr)
+        return EXIT_FAILED
+    if reply == "silent":
+        print(f"tether ctl: the world of run {args.run} was seen but did not answer {args.op} "
+              f"within {args.timeout:g} s", file=sys.stderr)
         return EXIT_FAILED
     if reply.message:
         print(f"{args.op}: {reply.message}")

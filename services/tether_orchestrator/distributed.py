@@ -37,6 +37,7 @@ from tether_orchestrator.runid import (
     new_run_id,
     outside_agent_notes,
     outside_problems,
+    reach_line,
     run_id_problem,
 )
 from tether_orchestrator.secure import ORCHESTRATOR, SecureBus
@@ -148,6 +149,7 @@ def run_distributed(
     wire: str = "per-agent",
     run_id: str | None = None,
     external: Collection[str] = (),
+    paused: bool = False,
 ) -> RunOutcome:
     """Run ``scenario`` as services; the world writes ``run``'s data.
 
@@ -160,6 +162,8 @@ def run_distributed(
     scenario's name and 8 random hex digits). ``external``: agents not started here,
     waited for like the others (outside agents, docs/agents.md); what they need to join
     goes to ``say`` before the wait (not with ``secure`` or the per-host wire).
+    ``paused``: the world holds the clock at tick 0 until `tether ctl RUN resume` or
+    `step`.
     """
     problems = outside_problems(scenario, external)
     if external and (secure or wire == "per-host"):
@@ -193,7 +197,8 @@ def run_distributed(
         specs = service_specs(scenario, run_id, Path(scenario_file), run.path,
                               world_opts, child_opts, agents_per_process, recorder,
                               None if bus is None else bus.options,
-                              per_host_wire=wire == "per-host", external=outside)
+                              per_host_wire=wire == "per-host", external=outside,
+                              paused=paused)
         if bus is not None:  # first: the others retry until it listens
             specs.insert(0, bus.router_spec(specs, startup_timeout))
         for spec in specs:
@@ -206,6 +211,7 @@ def run_distributed(
             on_started(children)
         if bus is not None:
             bus.wait_for_router(children.children[0], startup_timeout)
+        (say or _ignore)(reach_line(run_id, child_opts, run.path if bus else None, paused))
         if external:  # before the wait: without this, nobody knows where to join
             for line in outside_agent_notes(run_id, external, child_opts):
                 (say or _ignore)(line)
@@ -252,6 +258,7 @@ def service_specs(
     options_of: Callable[[str], ZenohOptions] | None = None,
     per_host_wire: bool = False,
     external: Collection[str] = (),
+    paused: bool = False,
 ) -> list[ServiceSpec]:
     """The recorder (if any) first, so that it is subscribed before state 0 exists; then
     the world; then the agent processes (one agent each, or hosts). ``options_of``: each
@@ -271,9 +278,10 @@ def service_specs(
         WORLD,
         tether_command("world", "--run", run_id, "--scenario", str(scenario_file),
                        "--out", str(out), *world_opts.argv(),
-                       *(["--agents-per-host", str(per_process)] if per_host_wire else [])),
+                       *(["--agents-per-host", str(per_process)] if per_host_wire else []),
+                       *(["--paused"] if paused else [])),
         lambda: _world_target(scenario, run_id, out, world_opts,
-                              per_process if per_host_wire else 0),
+                              per_process if per_host_wire else 0, paused),
     ))
     # The world names the hosts of the per-host wire by the same rule (host_groups).
     hosts = [h for h, _, _ in host_groups(scenario.agent_ids, per_process)]
@@ -298,12 +306,12 @@ def service_specs(
 
 
 def _world_target(scenario: Scenario, run_id: str, out: Path, opts: ZenohOptions,
-                  per_host: int = 0) -> int:
+                  per_host: int = 0, paused: bool = False) -> int:
     from tether_bus.process import service_setup
     from tether_world.service import serve
 
     service_setup()
-    outcome = serve(scenario, run_id, out, opts, per_host=per_host)
+    outcome = serve(scenario, run_id, out, opts, per_host=per_host, paused=paused)
     return 0 if outcome.status == "completed" else 1
 
 

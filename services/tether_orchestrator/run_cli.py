@@ -24,6 +24,10 @@ EXIT_INTERRUPTED = 130
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of `tether run`."""
+    parser.epilog = (
+        "exit codes: 0 every tick ran, or an operator stopped the run (tether ctl RUN stop); "
+        "1 the run failed; 2 bad input (nothing started); 130 Ctrl-C, 143 SIGTERM (the run "
+        "directory records every tick up to then)")
     parser.add_argument("scenario", type=Path, help="scenario file (YAML or JSON)")
     parser.add_argument(
         "--out", type=Path, default=None,
@@ -58,6 +62,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "for their liveliness tokens like the others; what they need to join (run id, "
              "endpoint, keys) is printed before the wait",
     )
+    parser.add_argument(
+        "--paused", action="store_true",
+        help="start with the clock held at tick 0 (state 0 and its readings published): "
+             "step it with `tether ctl RUN step N`, go on with `tether ctl RUN resume` "
+             "(docs/debugging.md; distributed runs only)")
     parser.add_argument("--expect-recorder", action="store_true",
                         help="with --attach: also wait for the recorder's liveliness token")
     parser.add_argument("--force", action="store_true", help="overwrite a run already in --out")
@@ -230,6 +239,7 @@ def _run(args: argparse.Namespace, scenario, run: RunDirectory, progress,  # typ
         wire=args.wire,
         run_id=args.run,
         external=external,
+        paused=args.paused,
     )
 
 
@@ -247,6 +257,10 @@ def _distributed_only_problem(args: argparse.Namespace, external: list[str]) -> 
     services, or ''."""
     if args.inprocess and args.run is not None:
         return "--run: an in-process run has no bus, so no run id; drop --run or --inprocess"
+    if args.paused and (args.inprocess or args.attach):
+        return ("--paused: only a run that starts its own world can start paused (an "
+                "in-process run has no clock to operate; attached services were started "
+                "elsewhere: start their world with `tether world --paused`)")
     if not external:
         return ""
     if args.inprocess:
@@ -320,6 +334,9 @@ def _attach_main(args: argparse.Namespace, err: Console) -> int:
         problems.append("--attach: needs --run RUN, the run id the services were started with")
     if args.inprocess:
         problems.append("--inprocess: cannot attach to services and run in process at once")
+    if args.paused:
+        problems.append("--paused: attached services were started elsewhere: start their "
+                        "world with `tether world --paused`")
     if args.agents_per_process != 1 or args.viewer not in (None, "none") or args.connect_viewer:
         problems.append("--agents-per-process and --viewer are chosen where the services start; "
                         "drop them with --attach")

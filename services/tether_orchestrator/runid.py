@@ -98,6 +98,24 @@ def outside_problems(scenario: Scenario, external: Collection[str]) -> list[str]
     return problems
 
 
+def reach_line(run_id: str, options: ZenohOptions, secure_dir: Path | None,
+               paused: bool = False) -> str:
+    """How an operator reaches the run (`tether ctl`): one line, printed even with -q.
+    ``options``: those the run's own sessions connect with; ``secure_dir``: the run
+    directory of a --secure run (its operator credential)."""
+    if secure_dir is not None:
+        how = f"-c {secure_dir / 'secrets' / 'operator.json5'}"
+    elif options.connect:
+        how = " ".join(f"-e {e}" for e in options.connect)
+        how += f" -m {options.mode}" if options.mode else ""
+    else:
+        how = f"-c {options.config}"
+    if paused:
+        return (f"Run {run_id} is paused at tick 0; step or resume it: tether ctl {run_id} "
+                f"step 1 {how}")
+    return f"Run {run_id}; pause, step or stop it: tether ctl {run_id} status {how}"
+
+
 def outside_agent_notes(run_id: str, external: Collection[str],
                         options: ZenohOptions) -> list[str]:
     """What an outside agent needs to join the run, one item a line (printed even with

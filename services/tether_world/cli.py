@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents-per-host", type=int, default=0, metavar="K",
                         help="the per-host wire mode: one reading message per host of K "
                              "consecutive agents (hosts h0, h1, ...) instead of one per agent")
+    parser.add_argument("--paused", action="store_true",
+                        help="hold the clock at tick 0 (its state and readings published) "
+                             "until `tether ctl RUN resume` or `step N`")
     add_zenoh_arguments(parser)
 
 
@@ -29,6 +32,7 @@ def main(args: argparse.Namespace) -> int:
     service_setup()
     scenario = load_scenario(args.scenario)
     outcome = serve(scenario, args.run, args.out, ZenohOptions.from_args(args),
-                    start_timeout=args.start_timeout, per_host=args.agents_per_host)
+                    start_timeout=args.start_timeout, per_host=args.agents_per_host,
+                    paused=args.paused)
     print(f"world: {outcome.status} after {outcome.metrics['ticks']} ticks", flush=True)
     return 0 if outcome.status == "completed" else 1

@@ -289,10 +289,13 @@ def serve(
     zenoh_options: ZenohOptions,
     start_timeout: float = 600.0,
     per_host: int = 0,
+    paused: bool = False,
 ) -> RunOutcome:
     """Run the world service until the last tick, a stop request, or SIGTERM.
 
-    ``per_host`` > 0: the per-host wire mode, with hosts of that many agents.
+    ``per_host`` > 0: the per-host wire mode, with hosts of that many agents. ``paused``:
+    start with the clock held at tick 0 (state 0 and its readings published) until an
+    operator's resume or step (`tether ctl`).
     """
     import zenoh
 
@@ -301,6 +304,8 @@ def serve(
     sim = Simulation(scenario, history=False)  # its history is the tick log
     with open_session(zenoh_options) as session:
         world = World(session, sim, run_id, run, scenario.lockstep.deadline, hosts)
+        if paused:
+            world.clock.pause()
         lockstep = LockStep(sim, world, world.emit, run, on_state=world.publish_state,
                             clock=world.clock)
         remote = zenoh.Locality.REMOTE
