@@ -50,12 +50,16 @@ def _watch_parent(parent: int) -> None:
 
 
 def _raise_exit(signum: int, _frame: FrameType | None) -> None:
+    # Once: a second SIGTERM during the clean exit (a shell's trap after a kill, say) would
+    # interrupt the unwinding it started, with a traceback, and lose what it writes.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
     raise SystemExit(128 + signum)
 
 
 def exit_on_sigterm() -> None:
     """SIGTERM (and SIGHUP) become SystemExit, unwinding every ``with`` block."""
-    signal.signal(signal.SIGTERM, _raise_exit)
+    signal.signal(signal.SIGTERM, _raise_exit)  # (then ignored: see _raise_exit)
     signal.signal(signal.SIGHUP, _raise_exit)
 
 

@@ -12,10 +12,10 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from tether_core.errors import Problem, ScenarioInvalid
+from tether_schemas.loading import parse_yaml
 
 from .grid import parse_path
 
@@ -79,9 +79,10 @@ def load_campaign(path: str | Path) -> tuple[Campaign, Path]:
     if len(raw) > MAX_FILE_BYTES:
         raise ScenarioInvalid([Problem("", "larger than 1 MiB; not a campaign file")], source)
     try:
-        data = yaml.safe_load(raw.decode("utf-8-sig"))
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise ScenarioInvalid([Problem("", f"not YAML: {e}")], source) from None
+        data = parse_yaml(raw.decode("utf-8-sig"), source)
+    except UnicodeDecodeError as e:
+        raise ScenarioInvalid([Problem("", f"not YAML: not UTF-8 text ({e.reason})")],
+                              source) from None
     campaign = parse_campaign(data, source)
     return campaign, (path.parent / campaign.scenario)
 

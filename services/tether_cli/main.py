@@ -165,17 +165,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of one module command (ModuleNotFoundError if its package is missing)."""
+    spec = MODULE_COMMANDS[name]
+    module = importlib.import_module(spec.module)
+    parser = argparse.ArgumentParser(prog=f"tether {name}", description=_describe(spec.help))
+    getattr(module, spec.add_arguments)(parser)
+    return parser
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    """``tether ARGV``'s arguments as the command would take them (SystemExit as argparse's
+    for bad ones): for tests that check the commands the docs show."""
+    if argv and argv[0] in MODULE_COMMANDS:
+        return command_parser(argv[0]).parse_args(argv[1:])
+    return build_parser().parse_args(argv)
+
+
 def _run_module(name: str, argv: list[str]) -> int:
     spec = MODULE_COMMANDS[name]
     try:
-        module = importlib.import_module(spec.module)
+        parser = command_parser(name)
     except ModuleNotFoundError as e:  # an incomplete installation, not a bug in Tether
         what = spec.module if spec.module.startswith(e.name or "\0") else f"package {e.name!r}"
         print(f"tether: '{name}' is not available: {what} is not installed", file=sys.stderr)
         return EXIT_FAILURE
-    parser = argparse.ArgumentParser(prog=f"tether {name}", description=_describe(spec.help))
-    getattr(module, spec.add_arguments)(parser)
     args = parser.parse_args(argv)
+    module = importlib.import_module(spec.module)
     return int(getattr(module, spec.main)(args))
 
 

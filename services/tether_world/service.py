@@ -156,7 +156,10 @@ class World:
 
     def ctl_reply(self, ok: bool, message: str) -> dict[str, Any]:
         sim = self.sim
-        state = self.phase if self.phase != "running" else self.clock.state
+        # A run started --paused is paused from the start: its clock will hold at tick 0.
+        clocked = self.phase == "running" or (self.phase == "waiting"
+                                              and self.clock.state == "paused")
+        state = self.clock.state if clocked else self.phase
         with self._alive_changed:
             alive = sorted(self._alive)
         return {"kind": "ctl_reply", "ok": ok, "message": message, "run_id": self.run_id,
