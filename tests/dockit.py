@@ -198,3 +198,22 @@ def python_defining(cls: str) -> Block | None:
     """The first python block of the docs that defines ``class cls``."""
     return next((b for b in blocks("python") if re.search(rf"^class {cls}\b", b.text, re.M)),
                 None)
+
+
+def write_controller_blocks(folder: Path) -> list[Path]:
+    """Every python block of the docs that defines a tether.Controller, as a module of
+    ``folder`` (for tests/typecheck_users.sh: what users copy must type-check)."""
+    out = []
+    for k, block in enumerate(blocks("python")):
+        if re.search(r"^class \w+\(tether\.Controller", block.text, re.M):
+            path = folder / f"doc_{block.path.stem.lower()}_{k}.py"
+            path.write_text(block.text)
+            out.append(path)
+    return out
+
+
+if __name__ == "__main__":  # python tests/dockit.py FOLDER: write the controller blocks
+    import sys
+
+    for written in write_controller_blocks(Path(sys.argv[1])):
+        print(written)
