@@ -69,3 +69,26 @@ class OnlyUnicycles(Still):
 
 class NotAController:
     pass
+
+
+class Chatter(tether.Controller["Chatter.Params"]):
+    """Says who it is and what it heard; moves by what it heard (so the trajectory
+    depends on every delivery): consensus plus a drift of 0.01 m/s per message."""
+
+    class Params(tether.Params):
+        size: int = 0  # pad the message to about this many bytes
+        gain: float = 0.2
+
+    def __init__(self, agent: tether.AgentInfo, params: Chatter.Params) -> None:
+        super().__init__(agent, params)
+        self.heard: list[tuple[int, str, int]] = []  # (tick, sender, its tick)
+
+    def step(self, reading: tether.Reading) -> tether.Command:
+        for sender, message in reading.messages.items():
+            self.heard.append((reading.tick, sender, message["tick"]))
+        u = self.params.gain * reading.neighbor_rel.sum(axis=0)
+        drift = 0.01 * len(reading.messages)
+        return tether.Command(
+            control=(float(u[0]) + drift, float(u[1])),
+            message={"tick": reading.tick, "from": self.agent.id,
+                     "heard": sorted(reading.messages), "pad": "x" * self.params.size})

@@ -82,7 +82,8 @@ def _check_faults(s: Scenario, index: dict[str, int], add: Add) -> None:
     duration = s.time.duration
     for k, fault in enumerate(s.faults):
         where = f"faults[{k}]"
-        named = fault.agents if fault.kind == "partition" else [fault.agent]
+        named = (fault.agents if fault.kind == "partition" else
+                 [] if fault.agent is None else [fault.agent])
         field = "agents" if fault.kind == "partition" else "agent"
         for j, agent in enumerate(named):
             path = f"{where}.{field}" + (f"[{j}]" if fault.kind == "partition" else "")

@@ -50,24 +50,41 @@ class StallAgent(BaseModel):
 
 
 class DropMessages(_Window):
-    """Lose an agent's sensor readings or commands with a probability, in a window."""
+    """Lose an agent's sensor readings, commands or incoming neighbour messages with a
+    probability, in a window."""
 
     kind: Literal["drop_messages"]
-    agent: str = Field(description="Whose messages are lost.")
-    channel: Literal["sensor", "command"] = Field(description="Which of its two keys.")
+    agent: str | None = Field(
+        None, description="Whose messages are lost (sensor, command: required; neighbour: "
+        "the recipient, or omitted for every agent).")
+    channel: Literal["sensor", "command", "neighbour"] = Field(
+        description="Which: its sensor readings, its commands, or the neighbour messages it "
+        "receives (each link on its own).")
     probability: Num = Field(ge=0, le=1, description="Chance that each message is lost.")
+
+    @model_validator(mode="after")
+    def _agent_given(self) -> DropMessages:
+        if self.agent is None and self.channel != "neighbour":
+            raise ValueError(f"agent is required for channel {self.channel} (only the "
+                             "neighbour channel may omit it: every agent)")
+        return self
 
 
 class Delay(_Window):
-    """Deliver an agent readings that are ``ticks`` ticks old, in a window."""
+    """Deliver an agent readings that are ``ticks`` ticks old, or the neighbour messages
+    sent to it ``ticks`` ticks late, in a window."""
 
     kind: Literal["delay"]
-    agent: str = Field(description="Whose readings are delayed.")
+    agent: str = Field(description="Whose readings (or incoming messages) are delayed.")
     ticks: int = Field(ge=1, le=MAX_DELAY_TICKS, strict=True, description="Age in ticks.")
+    channel: Literal["sensor", "neighbour"] = Field(
+        "sensor", description="sensor: its readings are old; neighbour: the messages sent to "
+        "it arrive this many ticks later than the next reading.")
 
 
 class Partition(_Window):
-    """Cut the listed agents off from the world (no readings, no commands), in a window."""
+    """Cut the listed agents off from the world (no readings, no commands, no neighbour
+    messages either way), in a window."""
 
     kind: Literal["partition"]
     agents: list[str] = Field(min_length=1, description="The agents cut off.")

@@ -329,6 +329,24 @@ class MetricsConfig(BaseModel):
     )
 
 
+MAX_MESSAGE_BYTES = 65536
+
+
+class NetworkConfig(BaseModel):
+    """Neighbour messages: who hears an agent's broadcast, and how big it may be."""
+
+    model_config = _CONFIG
+
+    comm_radius: Num | None = Field(
+        None, gt=0, le=MAX_LENGTH,
+        description="A message sent with the commands of tick k reaches every agent within "
+        "this distance (m) of its sender at state k; default: world.sensing_radius.")
+    max_message_bytes: int = Field(
+        256, ge=1, le=MAX_MESSAGE_BYTES, strict=True,
+        description="Largest message, packed as msgpack (bytes); a larger one is dropped "
+        "with a message_error event (the command still applies).")
+
+
 class Scenario(BaseModel):
     """A complete scenario; `loading.load_scenario` returns it checked and resolved."""
 
@@ -365,6 +383,15 @@ class Scenario(BaseModel):
     metrics: MetricsConfig = Field(
         default_factory=MetricsConfig, description="Cadence of the costlier per-tick metrics."
     )
+    network: NetworkConfig = Field(
+        default_factory=NetworkConfig,
+        description="Neighbour messages: range (comm_radius) and size bound.")
+
+    @property
+    def comm_radius(self) -> float:
+        """The range of neighbour messages (the sensing radius unless network says)."""
+        r = self.network.comm_radius
+        return self.world.sensing_radius if r is None else r
 
     def to_json(self) -> str:
         """The resolved scenario as a file the loader reads back (aliases: a fault's

@@ -8,7 +8,7 @@ build the plain dicts directly (tether_bus.codec), which these models describe.
 from __future__ import annotations
 
 from collections.abc import Sized
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, RootModel, model_validator
 
@@ -19,6 +19,8 @@ Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 MAX_EVENT_DEPTH = 16  # an event's own fields: the run_stop event's metrics nest 3 deep
 MAX_TICK = 10**9  # far past any run; bounds what a peer can make the world or an agent hold
+MAX_MESSAGES = 10_000  # neighbour messages in one reading: one per other agent at most
+ErrorText = Annotated[str, Field(max_length=500)]
 Tick = Annotated[int, Field(ge=0, le=MAX_TICK, description="Lock-step tick number k.")]
 
 
@@ -41,6 +43,11 @@ class SensorMsg(BaseModel):
     boundary: Vec2 = Field(description="Nearest workspace-boundary point minus p_i (m).")
     heading: Finite = Field(description="Own compass heading theta_i (rad).")
     position: Vec2 | None = Field(None, description="Own absolute position; informed agents only.")
+    messages: dict[str, Any] = Field(
+        default_factory=dict, max_length=MAX_MESSAGES,
+        description="Neighbour messages sent with the commands of tick k-1 by agents within "
+        "network.comm_radius: sender id -> its value (any msgpack value), in agent order. "
+        "Absent or empty when none arrived.")
 
     @model_validator(mode="after")
     def _same_lengths(self) -> SensorMsg:
@@ -57,9 +64,13 @@ class CommandMsg(BaseModel):
     tick: Tick
     control: Vec2 = Field(description="Single integrator [ux, uy] (m/s) or unicycle [v, w].")
     phi: Finite = Field(description="The agent's phi_i at its reading (diagnostic, in [0, 1]).")
-
-
-ErrorText = Annotated[str, Field(max_length=500)]
+    message: Any = Field(
+        None, description="A neighbour message to broadcast with this command: any msgpack "
+        "value (None, bool, int, float, str, bytes, lists, maps with str keys) of at most "
+        "network.max_message_bytes packed. Absent or null: none.")
+    message_error: ErrorText = Field(
+        "", description="Why the controller's message was not sent (too large, not a msgpack "
+        "value); the world records a message_error event.")
 
 
 class NoCommandMsg(BaseModel):
@@ -87,6 +98,14 @@ class HostFailure(BaseModel):
 Blob = Annotated[bytes, Field(max_length=64 * 1024 * 1024)]
 
 
+class HostMessageError(BaseModel):
+    """One agent of a host whose neighbour message was not sent (as CommandMsg's)."""
+
+    model_config = _WIRE
+    agent: int = Field(ge=0, description="Scenario index of the agent.")
+    error: ErrorText
+
+
 class HostSensorMsg(BaseModel):
     """world -> agent host (``--wire per-host``): the readings of the host's agents.
 
@@ -110,6 +129,13 @@ class HostSensorMsg(BaseModel):
     heading: Blob = Field(description="float64 (n,): own compass heading (rad).")
     informed: Blob = Field(description="uint8 (n,): 1 for informed agents.")
     position: Blob = Field(description="float64 (n, 2): own position if informed, else 0.")
+    message_starts: Blob = Field(b"", description="int64 (n+1,): each agent's rows of the "
+                                 "message arrays; empty when no agent has a message.")
+    message_sender: Blob = Field(b"", description="int64 (M,): each message's sender.")
+    message_offsets: Blob = Field(b"", description="int64 (M+1,): each message's bytes in "
+                                  "message_blob.")
+    message_blob: Blob = Field(b"", description="The messages, each packed as msgpack, end "
+                               "to end.")
 
 
 class HostCommandMsg(BaseModel):
@@ -124,6 +150,14 @@ class HostCommandMsg(BaseModel):
     failed: list[HostFailure] = Field(
         default_factory=list, max_length=100_000,
         description="The host's agents that answered this tick without a command, and why.")
+    message_agents: Blob = Field(b"", description="int64 (K,): the agents that send a "
+                                 "neighbour message with their command.")
+    message_offsets: Blob = Field(b"", description="int64 (K+1,): each message's bytes in "
+                                  "message_blob.")
+    message_blob: Blob = Field(b"", description="The messages, each packed as msgpack.")
+    message_errors: list[HostMessageError] = Field(
+        default_factory=list, max_length=100_000,
+        description="The host's agents whose message was not sent, and why.")
 
 
 class StateMsg(BaseModel):

@@ -22,14 +22,16 @@ and its own ``agent.rng`` are the same in both.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, Generic, Self, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 from typing_extensions import TypeVar
 
+from tether_bus.codec import unpack_message
 from tether_core.reading import BatchReading, SensorReading
 
 if TYPE_CHECKING:
@@ -62,6 +64,8 @@ def _key(value: Any) -> Any:
         return ("array", a.shape, a.tobytes())
     if isinstance(value, list | tuple):
         return tuple(_key(v) for v in value)
+    if isinstance(value, Mapping):
+        return ("map", tuple((k, _key(v)) for k, v in value.items()))
     if isinstance(value, float):
         return ("nan",) if value != value else value + 0.0
     return value
@@ -97,6 +101,17 @@ def _view(a: np.ndarray) -> np.ndarray:
     return out
 
 
+NO_MESSAGES: Mapping[str, Any] = MappingProxyType({})
+
+
+def _decoded(packed: Mapping[str, bytes]) -> Mapping[str, Any]:
+    """Routed messages as this reader's own values (decoded for it alone: no controller
+    can change what another one reads), read-only."""
+    if not packed:
+        return NO_MESSAGES
+    return MappingProxyType({s: unpack_message(b) for s, b in packed.items()})
+
+
 @dataclass(frozen=True, eq=False)
 class Reading(_ValueRecord):
     """What one agent's range sensor read of state k (DESIGN.md): local information only.
@@ -106,7 +121,9 @@ class Reading(_ValueRecord):
     wrap(theta_j - theta_i) (0 for single integrators); ``obstacle_rel`` are the
     obstacles in range, p_k - p_i; ``boundary`` is the nearest point of the
     workspace boundary minus p_i; ``heading`` the agent's own compass heading;
-    ``position`` its own absolute position, for informed agents only (else None).
+    ``position`` its own absolute position, for informed agents only (else None);
+    ``messages`` what the agents within ``network.comm_radius`` broadcast with their
+    commands of tick k-1 (sender id -> value, in agent order; empty when none arrived).
     Arrays are float64 and read-only. Two readings are equal when every field is
     (arrays: same shape and values); a reading is hashable.
     """
@@ -120,6 +137,7 @@ class Reading(_ValueRecord):
     boundary: np.ndarray  # (2,)
     heading: float
     position: np.ndarray | None = None  # (2,), informed agents only
+    messages: Mapping[str, Any] = field(default_factory=lambda: NO_MESSAGES)  # tick k-1 sent
 
     @classmethod
     def of(cls, r: SensorReading) -> Reading:
@@ -129,7 +147,8 @@ class Reading(_ValueRecord):
                    neighbor_heading=_frozen(r.neighbor_heading, (-1,)),
                    obstacle_rel=_frozen(r.obstacle_rel, (-1, 2)),
                    boundary=_frozen(r.boundary, (2,)), heading=float(r.heading),
-                   position=None if r.position is None else _frozen(r.position, (2,)))
+                   position=None if r.position is None else _frozen(r.position, (2,)),
+                   messages=_decoded(r.messages))
 
     def sensor_reading(self) -> SensorReading:
         """Back to plain floats, for the laws written on lists (tether_core)."""
@@ -152,7 +171,8 @@ class Batch:
     (n + 1,)) of ``neighbor`` (E,) (their scenario indices, ascending), ``neighbor_rel``
     (E, 2) and ``neighbor_heading`` (E,). Obstacles: ``obstacle_starts`` (n + 1,) into
     ``obstacle_rel`` (M, 2). ``agent_ids`` names the scenario's agents (``agent_ids[j]``
-    of neighbour index j); ``reading(r)`` is row r as a :class:`Reading`.
+    of neighbour index j); ``reading(r)`` is row r as a :class:`Reading`, and
+    ``messages(r)`` its neighbour messages (sender id -> value).
     """
 
     __slots__ = ("_data", "agent_ids")
@@ -243,7 +263,13 @@ class Batch:
             neighbor_heading=_view(b.neighbor_heading[lo:hi]),
             obstacle_rel=_view(b.obstacle_rel[olo:ohi]), boundary=_view(b.boundary[r]),
             heading=float(b.heading[r]),
-            position=_view(b.position[r]) if b.informed[r] else None)
+            position=_view(b.position[r]) if b.informed[r] else None,
+            messages=self.messages(r))
+
+    def messages(self, r: int) -> Mapping[str, Any]:
+        """Row r's neighbour messages (sender id -> value, in agent order), decoded for
+        that agent alone."""
+        return _decoded(self._data.messages_of(r, self.agent_ids))
 
     def take(self, rows: Sequence[int]) -> Batch:
         """The batch of rows ``rows`` only (ascending)."""
@@ -259,23 +285,29 @@ def batch_data(batch: Batch) -> BatchReading:
 @dataclass(frozen=True, eq=False)
 class Command(_ValueRecord):
     """An agent's answer to one reading: ``control`` is [ux, uy] (single integrator) or
-    [v, w] (unicycle); ``phi`` an optional diagnostic (the paper's phi_i).
+    [v, w] (unicycle); ``phi`` an optional diagnostic (the paper's phi_i); ``message``, if
+    not None, a value broadcast to every agent within ``network.comm_radius`` (a msgpack
+    value: None, bool, int, float, str, bytes, lists, maps with str keys; at most
+    ``network.max_message_bytes`` packed), which they read with their next reading.
 
     Not validated here: a command that is not two finite numbers is dropped by the
-    world (counted, an event), as a malformed command on the bus is. Two commands are
-    equal when their controls are the same numbers (a tuple and an array alike) and
-    their phi too: ``law.step(r) == tether.Command(control=(0.0, 0.0))`` works in a test.
+    world (counted, an event), as a malformed command on the bus is; a message that is
+    too large or no msgpack value is dropped (a ``message_error`` event) and the command
+    applies. Two commands are equal when their controls are the same numbers (a tuple
+    and an array alike) and their phi and message too: ``law.step(r) ==
+    tether.Command(control=(0.0, 0.0))`` works in a test.
     """
 
     control: tuple[float, float] | Sequence[float] | np.ndarray
     phi: float = 0.0
+    message: Any = None
 
     def _keys(self) -> tuple[Any, ...]:
         try:
             control = np.asarray(self.control, dtype=np.float64)
         except (TypeError, ValueError):  # not numbers: compared as it is
-            return (_key(self.control), _key(self.phi))
-        return (_key(control), _key(self.phi))
+            return (_key(self.control), _key(self.phi), _key(self.message))
+        return (_key(control), _key(self.phi), _key(self.message))
 
 
 @dataclass(frozen=True)
@@ -303,6 +335,11 @@ class AgentInfo:
     @staticmethod
     def rng_for(seed: int, agent_id: str) -> np.random.Generator:
         return np.random.default_rng([seed, _AGENT_STREAM, *agent_id.encode()])
+
+
+# What step_batch may return: commands, or arrays (control, phi), or arrays and messages.
+BatchAnswer = (list[Command] | tuple[np.ndarray, np.ndarray]
+               | tuple[np.ndarray, np.ndarray, Sequence[Any]])
 
 
 class Controller(Generic[P]):
@@ -336,10 +373,10 @@ class Controller(Generic[P]):
         raise NotImplementedError(f"{type(self).__name__} does not define step(reading)")
 
     @classmethod
-    def step_batch(cls, controllers: Sequence[Self],
-                   batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
+    def step_batch(cls, controllers: Sequence[Self], batch: Batch) -> BatchAnswer:
         """The commands of several agents (``controllers[r]`` reads ``batch`` row r), in
-        row order: a list of :class:`Command`, or the arrays (control (n, 2), phi (n,)).
+        row order: a list of :class:`Command`, or the arrays (control (n, 2), phi (n,)),
+        or those and the messages (a sequence of n values, None for no message).
         Override to vectorise; the default calls each agent's ``step``.
 
         If it raises, or returns a list of another length, every agent of the batch

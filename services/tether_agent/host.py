@@ -19,7 +19,7 @@ import numpy as np
 
 from tether_agent.team import Team
 from tether_bus import keys
-from tether_bus.agentwire import command_message, no_command_message, reading_of
+from tether_bus.agentwire import command_payload, no_command_message, reading_of
 from tether_bus.codec import decode, pack
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import batch_from, host_command_message
@@ -58,7 +58,7 @@ class HostedAgent:
         self.last_tick = reading.tick
         got = self.team.answer_one(self.index, reading)
         if isinstance(got, Command):
-            self.publisher.put(pack(command_message(got)))
+            self.publisher.put(command_payload(got))
         else:  # say so: the world applies the miss policy now, not at the deadline
             self.publisher.put(pack(no_command_message(reading.tick, *got)))
 
@@ -98,7 +98,9 @@ class BatchedHost:
             control = np.array([replies.commands[k].control for k in rows],
                                dtype=np.float64).reshape(-1, 2)
             phi = np.array([replies.commands[k].phi for k in rows], dtype=np.float64)
-        self.publisher.put(pack(host_command_message(batch.tick, agents, control, phi, failed)))
+        messages, errors = replies.mail()
+        self.publisher.put(pack(host_command_message(batch.tick, agents, control, phi, failed,
+                                                     messages, errors)))
 
 
 def run_host(

@@ -7,7 +7,9 @@ answer that is not two finite numbers an *invalid command*. Either way the agent
 sends no command for that tick and says why (tether_bus.agentwire's
 ``no_command``), so that the world applies the miss policy at once instead of
 waiting for the deadline. The traceback goes to the process's log, once per
-agent and distinct error.
+agent and distinct error. A neighbour message is packed here, and one that is too
+large or no msgpack value is not sent: the command goes without it, with the reason
+(the world's ``message_error`` event).
 """
 
 from __future__ import annotations
@@ -16,13 +18,14 @@ import math
 import sys
 import traceback
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tether_agent.api import AgentInfo, Batch, Command, Controller, Reading, batch_data
 from tether_agent.registry import Choice, choices
+from tether_bus.codec import pack_message
 from tether_core import controllers as core
 from tether_core.errors import ControllerError
 from tether_core.reading import BatchReading, SensorReading
@@ -39,10 +42,21 @@ MAX_ERROR_TEXT = 300
 @dataclass
 class Replies:
     """A tick's answers of a team: its commands, by agent (scenario index) or as the arrays
-    of every row of the batch, and the agents that answered without one."""
+    of every row of the batch, and the agents that answered without one; with the arrays,
+    the agents' neighbour messages (packed) and why some were not sent (in the dict
+    form, each Command holds its own)."""
 
     commands: dict[int, core.Command] | tuple[np.ndarray, np.ndarray]
     failed: dict[int, Failure]
+    messages: dict[int, bytes] = field(default_factory=dict)
+    message_errors: dict[int, str] = field(default_factory=dict)
+
+    def mail(self) -> tuple[dict[int, bytes], dict[int, str]]:
+        """The messages by sender, and the message errors by agent, in either form."""
+        if not isinstance(self.commands, dict):
+            return self.messages, self.message_errors
+        return ({k: c.message for k, c in self.commands.items() if c.message is not None},
+                {k: c.message_error for k, c in self.commands.items() if c.message_error})
 
 
 def agent_info(scenario: Scenario, k: int) -> AgentInfo:
@@ -61,6 +75,7 @@ class Team:
     def __init__(self, scenario: Scenario, agents: Sequence[int],
                  chosen: Sequence[Choice] | None = None) -> None:
         self.agent_ids = scenario.agent_ids
+        self.message_limit = scenario.network.max_message_bytes
         chosen = chosen if chosen is not None else choices(scenario)
         self.controllers: dict[int, Controller[Any]] = {}
         groups: dict[type[Controller[Any]], list[int]] = {}
@@ -99,7 +114,10 @@ class Team:
             part = self._answer_group(cls, share)
             out.failed.update(part.failed)
             assert isinstance(out.commands, dict)
-            out.commands.update(commands_by_agent(part.commands, batch_data(share)))
+            messages, errors = part.mail()
+            for k, c in commands_by_agent(part.commands, batch_data(share)).items():
+                out.commands[k] = core.Command(c.tick, c.control, c.phi, messages.get(k),
+                                               errors.get(k, ""))
         return out
 
     # -- one class of controllers on its rows ----------------------------------------------
@@ -147,26 +165,59 @@ class Team:
                 out.failed[k] = got
         return out
 
-    def _checked_arrays(self, agents: list[int], tick: int,
-                        arrays: tuple[np.ndarray, np.ndarray]) -> Replies:
-        control, phi = (np.asarray(a, dtype=np.float64) for a in arrays)
+    def _checked_arrays(self, agents: list[int], tick: int, arrays: tuple[Any, ...]) -> Replies:
+        control, phi = (np.asarray(a, dtype=np.float64) for a in arrays[:2])
         n = len(agents)
-        if control.shape != (n, 2) or phi.shape != (n,):
+        if len(arrays) not in (2, 3) or control.shape != (n, 2) or phi.shape != (n,):
             error = (f"step_batch returned arrays of shapes {control.shape} and {phi.shape}, "
-                     f"expected ({n}, 2) and ({n},)")
+                     f"expected ({n}, 2) and ({n},)" if len(arrays) in (2, 3) else
+                     f"step_batch returned a tuple of {len(arrays)}, expected (control, phi) "
+                     "or (control, phi, messages)")
             return Replies({}, {k: (INVALID_COMMAND, error) for k in agents})
+        messages, errors = self._batch_messages(agents, arrays[2] if len(arrays) == 3 else None)
         good = np.isfinite(control).all(axis=1) & np.isfinite(phi)
         if good.all():
-            return Replies((control, phi), {})
+            return Replies((control, phi), {}, messages, errors)
         out = Replies({}, {})
         assert isinstance(out.commands, dict)
         for r, k in enumerate(agents):
             if good[r]:
-                out.commands[k] = core.Command(tick, (float(control[r, 0]),
-                                                      float(control[r, 1])), float(phi[r]))
+                out.commands[k] = core.Command(
+                    tick, (float(control[r, 0]), float(control[r, 1])), float(phi[r]),
+                    messages.get(k), errors.get(k, ""))
             else:
                 out.failed[k] = (INVALID_COMMAND, "the command is not two finite numbers")
         return out
+
+    def _batch_messages(self, agents: list[int],
+                        given: Any) -> tuple[dict[int, bytes], dict[int, str]]:
+        """The messages step_batch returned with its arrays, packed, by agent."""
+        if given is None:
+            return {}, {}
+        try:
+            values = list(given)
+        except TypeError:
+            values = []
+        if len(values) != len(agents):
+            error = f"step_batch returned {len(values)} messages for {len(agents)} agents"
+            return {}, dict.fromkeys(agents, error)
+        messages, errors = {}, {}
+        for k, value in zip(agents, values, strict=True):
+            packed, error = self._message(value)
+            if packed is not None:
+                messages[k] = packed
+            if error:
+                errors[k] = error
+        return messages, errors
+
+    def _message(self, value: Any) -> tuple[bytes | None, str]:
+        """A controller's message packed for the world, or why it cannot be sent."""
+        if value is None:
+            return None, ""
+        try:
+            return pack_message(value, self.message_limit), ""
+        except ValueError as exc:
+            return None, str(exc)[:MAX_ERROR_TEXT]
 
     # -- one answer ----------------------------------------------------------------------
 
@@ -183,7 +234,8 @@ class Team:
         if len(control) != 2 or not all(math.isfinite(x) for x in (*control, phi)):
             return INVALID_COMMAND, (f"the command is not two finite numbers and a finite phi: "
                                      f"control {command.control!r}, phi {command.phi!r}")
-        return core.Command(tick, (control[0], control[1]), phi)
+        message, error = self._message(command.message)
+        return core.Command(tick, (control[0], control[1]), phi, message, error)
 
     def _error(self, k: int, exc: BaseException, batch: int = 0) -> Failure:
         """The failure of agent k's controller (``batch``: of a step_batch of that many

@@ -21,13 +21,22 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from tether_bus.codec import decode, pack, unpack
+from tether_bus.codec import decode, pack, pack_message, pack_with_raw, raw_map, unpack
 from tether_core.controllers import Command
 from tether_core.reading import BatchReading, SensorReading
-from tether_schemas.wire import MAX_TICK, AnswerMsg, CommandMsg, SensorMsg, same_lengths
+from tether_schemas.wire import (
+    MAX_MESSAGES,
+    MAX_TICK,
+    AnswerMsg,
+    CommandMsg,
+    SensorMsg,
+    same_lengths,
+)
 
-_SENSOR_KEYS = frozenset(SensorMsg.model_fields)
-_COMMAND_KEYS = frozenset(CommandMsg.model_fields)
+# The keys a world and an agent send (messages only when there are any).
+_SENSOR_KEYS = frozenset(SensorMsg.model_fields) - {"messages"}
+_COMMAND_KEYS = frozenset(CommandMsg.model_fields) - {"message", "message_error"}
+_OPTIONAL_COMMAND_KEYS = frozenset({"message", "message_error"})
 _isfinite = math.isfinite
 
 
@@ -35,7 +44,8 @@ _isfinite = math.isfinite
 
 
 def sensor_message(r: SensorReading) -> dict[str, Any]:
-    """The wire form of a reading (exact: every float stays a float64)."""
+    """The wire form of a reading (exact: every float stays a float64), without its
+    messages (:func:`sensor_payload` adds them as they are, packed)."""
     return {
         "kind": "sensor",
         "tick": r.tick,
@@ -50,9 +60,21 @@ def sensor_message(r: SensorReading) -> dict[str, Any]:
     }
 
 
+def sensor_payload(r: SensorReading) -> bytes:
+    """The packed SensorMsg of a reading, its messages' bytes spliced in as they are."""
+    if not r.messages:
+        return pack(sensor_message(r))
+    return pack_with_raw(sensor_message(r), {"messages": raw_map(dict(r.messages))})
+
+
 def sensor_payloads(b: BatchReading, agent_ids: Sequence[str]) -> list[bytes]:
     """The packed SensorMsg of every agent of ``b`` (``agent_ids``: the scenario's ids)."""
-    return [pack(sensor_message(r)) for r in b.readings(agent_ids)]
+    return [sensor_payload(r) for r in b.readings(agent_ids)]
+
+
+def _packed_messages(messages: dict[str, Any]) -> dict[str, bytes]:
+    """Received messages as the bytes the world routed (packed again: the same bytes)."""
+    return {sender: pack(value) for sender, value in messages.items()}
 
 
 def reading_from(msg: SensorMsg) -> SensorReading:
@@ -67,13 +89,17 @@ def reading_from(msg: SensorMsg) -> SensorReading:
         boundary=msg.boundary,
         heading=msg.heading,
         position=msg.position,
+        messages=_packed_messages(msg.messages),
     )
 
 
 def reading_of(payload: bytes) -> SensorReading:
     """``reading_from(decode(payload, SensorMsg))``, faster for well-formed messages."""
     d = unpack(payload)
-    if type(d) is dict and d.keys() == _SENSOR_KEYS and d["kind"] == "sensor":
+    messages = d.pop("messages", {}) if type(d) is dict else None
+    if (type(d) is dict and d.keys() == _SENSOR_KEYS and d["kind"] == "sensor"
+            and type(messages) is dict and len(messages) <= MAX_MESSAGES
+            and all(type(s) is str for s in messages)):
         ids, rel, heading = d["neighbor_ids"], d["neighbor_rel"], d["neighbor_heading"]
         position = d["position"]
         if (_tick(d["tick"]) and _number(d["t"]) and _number(d["heading"])
@@ -85,7 +111,8 @@ def reading_of(payload: bytes) -> SensorReading:
             return SensorReading(tick=d["tick"], t=d["t"], neighbor_ids=tuple(ids),
                                  neighbor_rel=rel, neighbor_heading=heading,
                                  obstacle_rel=d["obstacle_rel"], boundary=d["boundary"],
-                                 heading=d["heading"], position=position)
+                                 heading=d["heading"], position=position,
+                                 messages=_packed_messages(messages))
     return reading_from(decode(payload, SensorMsg))
 
 
@@ -93,17 +120,48 @@ def reading_of(payload: bytes) -> SensorReading:
 
 
 def command_message(c: Command) -> dict[str, Any]:
-    return {"kind": "command", "tick": c.tick, "control": list(c.control), "phi": c.phi}
+    """The wire form of a command, without its message (:func:`command_payload`)."""
+    out = {"kind": "command", "tick": c.tick, "control": list(c.control), "phi": c.phi}
+    if c.message_error:
+        out["message_error"] = c.message_error[:500]
+    return out
 
 
-def command_from(msg: CommandMsg) -> Command:
-    return Command(msg.tick, msg.control, msg.phi)
+def command_payload(c: Command) -> bytes:
+    """The packed CommandMsg, its message's bytes spliced in as they are."""
+    if c.message is None:
+        return pack(command_message(c))
+    return pack_with_raw(command_message(c), {"message": c.message})
 
 
-def command_of(payload: bytes) -> Command:
+# The world's bound on a message's packed size (network.max_message_bytes), for readers
+# that take a command off the bus.
+NO_LIMIT = 1 << 30
+
+
+def command_from(msg: CommandMsg, limit: int = NO_LIMIT) -> Command:
+    return _with_message(Command(msg.tick, msg.control, msg.phi,
+                                 message_error=msg.message_error), msg.message, limit)
+
+
+def _with_message(command: Command, value: Any, limit: int) -> Command:
+    """The command with its message packed as the world routes it, or why it cannot be."""
+    if value is None:
+        return command
+    try:
+        packed = pack_message(value, limit)
+    except ValueError as exc:
+        return Command(command.tick, command.control, command.phi,
+                       message_error=str(exc)[:500])
+    return Command(command.tick, command.control, command.phi, message=packed,
+                   message_error=command.message_error)
+
+
+def command_of(payload: bytes, limit: int = NO_LIMIT) -> Command:
     """``command_from(decode(payload, CommandMsg))``, faster for well-formed messages."""
-    command = _fast_command(unpack(payload))
-    return command if command is not None else command_from(decode(payload, CommandMsg))
+    command = _fast_command(unpack(payload), limit)
+    return command if command is not None else command_from(decode(payload, CommandMsg),
+                                                            limit)
 
 
 def no_command_message(tick: int, reason: str, error: str) -> dict[str, Any]:
@@ -116,23 +174,28 @@ def no_command_message(tick: int, reason: str, error: str) -> dict[str, Any]:
 NoCommand = tuple[int, str, str]
 
 
-def answer_of(payload: bytes) -> Command | NoCommand:
+def answer_of(payload: bytes, limit: int = NO_LIMIT) -> Command | NoCommand:
     """What an agent put on its command key: a command (fast, as :func:`command_of`), or
-    why it has none; a WireError for anything else."""
-    command = _fast_command(unpack(payload))
+    why it has none; a WireError for anything else. A message over ``limit`` bytes is
+    not taken (the command is, with the reason in its ``message_error``)."""
+    command = _fast_command(unpack(payload), limit)
     if command is not None:
         return command
     msg = decode(payload, AnswerMsg).root
     if isinstance(msg, CommandMsg):
-        return command_from(msg)
+        return command_from(msg, limit)
     return msg.tick, msg.reason, msg.error
 
 
-def _fast_command(d: Any) -> Command | None:
-    if (type(d) is dict and d.keys() == _COMMAND_KEYS and d["kind"] == "command"
-            and _tick(d["tick"]) and _pair(d["control"]) and _number(d["phi"])):
+def _fast_command(d: Any, limit: int) -> Command | None:
+    if type(d) is not dict or d.keys() - _OPTIONAL_COMMAND_KEYS != _COMMAND_KEYS:
+        return None
+    error = d.get("message_error", "")
+    if (d["kind"] == "command" and _tick(d["tick"]) and _pair(d["control"])
+            and _number(d["phi"]) and type(error) is str and len(error) <= 500):
         control = d["control"]
-        return Command(d["tick"], (control[0], control[1]), d["phi"])
+        command = Command(d["tick"], (control[0], control[1]), d["phi"], message_error=error)
+        return _with_message(command, d.get("message"), limit)
     return None
 
 

@@ -102,3 +102,68 @@ def tick_of_state(payload: bytes) -> int | None:
     d = unpack(payload)
     tick = d.get("tick") if type(d) is dict and d.get("kind") == "state" else None
     return tick if type(tick) is int and 0 <= tick <= MAX_TICK else None
+
+
+# -- neighbour messages: a msgpack value of the sender's, routed as bytes ----------------
+
+
+def pack_message(value: Any, limit: int) -> bytes:
+    """A controller's message as the bytes the world routes; ValueError saying why not: a
+    value msgpack cannot carry (numpy scalars, sets, objects), a map with a key that is
+    not a string, or more than ``limit`` bytes packed."""
+    try:
+        packed: bytes = msgpack.packb(value, use_bin_type=True, strict_types=False)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"not a msgpack value: {exc} (None, bool, int, float, str, bytes, "
+                         "lists and maps with str keys; use float() on a numpy number)") from None
+    _check_keys(value)
+    if len(packed) > limit:
+        raise ValueError(f"{len(packed)} bytes packed, more than network.max_message_bytes "
+                         f"{limit}")
+    return packed
+
+
+def unpack_message(packed: bytes) -> Any:
+    """A routed message as its recipient's own copy of the sender's value."""
+    return msgpack.unpackb(packed, raw=False, strict_map_key=True)
+
+
+def _check_keys(value: Any) -> None:
+    todo = [value]
+    while todo:
+        v = todo.pop()
+        if isinstance(v, dict):
+            if not all(isinstance(k, str) for k in v):
+                raise ValueError("a map key is not a string (maps need str keys)")
+            todo.extend(v.values())
+        elif isinstance(v, list | tuple):
+            todo.extend(v)
+
+
+def pack_with_raw(message: dict[str, Any], raw: dict[str, bytes]) -> bytes:
+    """:func:`pack` of ``message`` with more entries whose values are packed already (a
+    map of routed messages, say): no decoding and packing again on the way."""
+    parts = [_header(len(message) + len(raw), 0x80, b"\xde", b"\xdf")]
+    parts.extend(pack(k) + pack(v) for k, v in message.items())
+    parts.extend(pack(k) + v for k, v in raw.items())
+    return b"".join(parts)
+
+
+def raw_map(items: dict[str, bytes]) -> bytes:
+    """A msgpack map of values packed already."""
+    return pack_with_raw({}, items)
+
+
+def checked_message(packed: bytes, limit: int) -> bytes:
+    """A message that came packed (an agent host's), checked as :func:`pack_message` checks
+    a value: one msgpack value, maps with str keys, at most ``limit`` bytes; ValueError."""
+    if len(packed) > limit:
+        raise ValueError(f"{len(packed)} bytes packed, more than network.max_message_bytes "
+                         f"{limit}")
+    try:
+        value = msgpack.unpackb(packed, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises many types on garbage
+        raise ValueError(f"not one msgpack value: {type(exc).__name__}") from None
+    if isinstance(value, dict | list):
+        _check_keys(value)
+    return packed

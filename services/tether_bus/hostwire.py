@@ -10,6 +10,7 @@ of the world's arrays, so nothing is rounded.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -24,7 +25,7 @@ _F8 = np.dtype("<f8")
 
 
 def host_sensor_message(b: BatchReading) -> dict[str, Any]:
-    return {
+    out = {
         "kind": "host_sensor", "tick": b.tick, "t": b.t,
         "agents": _bytes(b.agents, _I8), "starts": _bytes(b.starts, _I8),
         "neighbor": _bytes(b.neighbor, _I8), "neighbor_rel": _bytes(b.neighbor_rel, _F8),
@@ -34,6 +35,28 @@ def host_sensor_message(b: BatchReading) -> dict[str, Any]:
         "heading": _bytes(b.heading, _F8), "informed": _bytes(b.informed, np.dtype("u1")),
         "position": _bytes(b.position, _F8),
     }
+    if b.message_starts is not None and b.message_sender is not None:
+        offsets, blob = _joined(b.message_payloads)
+        out.update(message_starts=_bytes(b.message_starts, _I8),
+                   message_sender=_bytes(b.message_sender, _I8),
+                   message_offsets=_bytes(offsets, _I8), message_blob=blob)
+    return out
+
+
+def _joined(payloads: Sequence[bytes]) -> tuple[np.ndarray, bytes]:
+    """Byte strings end to end, and where each starts (and the last ends)."""
+    offsets = np.zeros(len(payloads) + 1, dtype=np.int64)
+    np.cumsum([len(p) for p in payloads], out=offsets[1:])
+    return offsets, b"".join(payloads)
+
+
+def _split(offsets: np.ndarray, blob: bytes, name: str) -> tuple[bytes, ...]:
+    """:func:`_joined` undone, checked."""
+    if len(offsets) == 0 or offsets[0] != 0 or offsets[-1] != len(blob) or np.any(
+            np.diff(offsets) < 0):
+        raise WireError(f"not a host message: {name} offsets do not cover the blob")
+    bounds = offsets.tolist()
+    return tuple(blob[a:b] for a, b in itertools.pairwise(bounds))
 
 
 def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
@@ -65,20 +88,60 @@ def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
     for name, a in values.items():  # as SensorMsg's: NaN would poison a controller's memory
         if not np.all(np.isfinite(a)):
             raise WireError(f"not a HostSensorMsg: {name} is not finite")
-    return BatchReading(
+    batch = BatchReading(
         tick=msg.tick, t=msg.t, agents=agents.astype(np.intp), starts=starts.astype(np.intp),
         neighbor=neighbor.astype(np.intp), obstacle_starts=ostarts.astype(np.intp),
-        informed=informed, **values,
+        informed=informed, neighbor_rel=values["neighbor_rel"],
+        neighbor_heading=values["neighbor_heading"], obstacle_rel=values["obstacle_rel"],
+        boundary=values["boundary"], heading=values["heading"], position=values["position"],
     )
+    if not msg.message_starts:
+        return batch
+    mstarts = _array(msg.message_starts, _I8, "message_starts", (n + 1,))
+    sender = _array(msg.message_sender, _I8, "message_sender")
+    if mstarts[0] != 0 or mstarts[-1] != len(sender) or np.any(np.diff(mstarts) < 0):
+        raise WireError("not a HostSensorMsg: message_starts do not partition the messages")
+    if len(sender) and (sender.min() < 0 or sender.max() >= n_agents):
+        raise WireError("not a HostSensorMsg: a message's sender index is out of range")
+    payloads = _split(_array(msg.message_offsets, _I8, "message_offsets", (len(sender) + 1,)),
+                      msg.message_blob, "message")
+    return batch.with_messages(mstarts.astype(np.intp), sender.astype(np.intp), payloads)
 
 
 def host_command_message(tick: int, agents: np.ndarray, control: np.ndarray, phi: np.ndarray,
-                         failed: Sequence[tuple[int, str, str]] = ()) -> dict[str, Any]:
+                         failed: Sequence[tuple[int, str, str]] = (),
+                         messages: dict[int, bytes] | None = None,
+                         message_errors: dict[int, str] | None = None) -> dict[str, Any]:
     """The host's commands; ``failed``: (agent index, reason, error) of its agents that
-    answered without one (as agentwire's ``no_command``)."""
-    return {"kind": "host_command", "tick": tick, "agents": _bytes(agents, _I8),
-            "control": _bytes(control, _F8), "phi": _bytes(phi, _F8),
-            "failed": [{"agent": k, "reason": r, "error": e[:500]} for k, r, e in failed]}
+    answered without one (as agentwire's ``no_command``); ``messages``: the packed
+    neighbour messages of those that send one, ``message_errors`` why others could not."""
+    out: dict[str, Any] = {
+        "kind": "host_command", "tick": tick, "agents": _bytes(agents, _I8),
+        "control": _bytes(control, _F8), "phi": _bytes(phi, _F8),
+        "failed": [{"agent": k, "reason": r, "error": e[:500]} for k, r, e in failed]}
+    if messages:
+        senders = sorted(messages)
+        offsets, blob = _joined([messages[k] for k in senders])
+        out.update(message_agents=_bytes(np.array(senders), _I8),
+                   message_offsets=_bytes(offsets, _I8), message_blob=blob)
+    if message_errors:
+        out["message_errors"] = [{"agent": k, "error": e[:500]}
+                                 for k, e in sorted(message_errors.items())]
+    return out
+
+
+def messages_from(msg: HostCommandMsg) -> dict[int, bytes]:
+    """The packed neighbour messages of a host's answer, by agent (checked framing; each
+    message is checked as a msgpack value by the world before it is routed)."""
+    if not msg.message_agents:
+        return {}
+    agents = _array(msg.message_agents, _I8, "message_agents")
+    payloads = _split(_array(msg.message_offsets, _I8, "message_offsets", (len(agents) + 1,)),
+                      msg.message_blob, "message")
+    out = dict(zip(agents.tolist(), payloads, strict=True))
+    if len(out) != len(agents):
+        raise WireError("not a HostCommandMsg: an agent sends two messages")
+    return out
 
 
 def commands_from(msg: HostCommandMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

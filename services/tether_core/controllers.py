@@ -16,11 +16,15 @@ from tether_core.rendezvous import HeadingMemory, RendezvousParams, rendezvous_c
 
 @dataclass(frozen=True)
 class Command:
-    """An agent's answer to one reading: the control vector and phi_i (diagnostic)."""
+    """An agent's answer to one reading: the control vector and phi_i (diagnostic), and a
+    neighbour message to broadcast (packed as msgpack), or why the one it gave was not
+    sent."""
 
     tick: int
     control: tuple[float, float]  # [ux, uy] or [v, w]
     phi: float
+    message: bytes | None = None
+    message_error: str = ""
 
 
 class FormationController:

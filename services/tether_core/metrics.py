@@ -87,6 +87,9 @@ SERIES = (
     "error",
     "heading_error",
     "edges_broken",
+    "messages_sent",  # neighbour messages sent with the commands that led to this state
+    "messages_delivered",  # ... that reached an agent's reading of this state
+    "messages_dropped",  # ... lost on the way (tether_world.network's causes)
 )
 
 

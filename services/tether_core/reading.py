@@ -11,12 +11,18 @@ index in the scenario's agent order (the scenario fixes it for everyone).
 
 The floats of a batch are the ones its :class:`SensorReading` objects hold, bit
 for bit: :meth:`BatchReading.readings` and :func:`from_readings` convert both ways.
+
+A reading also carries the neighbour messages that reached its agent (sender id ->
+the message, packed as msgpack: the world routes bytes, and each controller decodes
+its own copy, tether_agent.api); a batch holds them as ``message_starts`` into
+``message_sender`` (scenario indices, ascending per agent) and ``message_payloads``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +42,7 @@ class SensorReading:
     boundary: Sequence[float]  # (2,): nearest boundary point - p_i
     heading: float  # own compass heading theta_i
     position: Sequence[float] | None = None  # (2,): own absolute position, informed only
+    messages: Mapping[str, bytes] = field(default_factory=dict)  # sender id -> packed value
 
 
 @dataclass(frozen=True)
@@ -55,15 +62,34 @@ class BatchReading:
     heading: np.ndarray  # (n,)
     informed: np.ndarray  # (n,) bool
     position: np.ndarray  # (n, 2): own position for informed agents, 0 for the others
+    # Neighbour messages, or None for none at all: agent r's are message_starts[r]:[r + 1].
+    message_starts: IntArray | None = None  # (n + 1,) intp
+    message_sender: IntArray | None = None  # (M,) intp: the sender's scenario index
+    message_payloads: tuple[bytes, ...] = ()  # (M,): each packed as msgpack
 
     @property
     def n(self) -> int:
         return len(self.agents)
 
+    def with_messages(self, starts: IntArray, sender: IntArray,
+                      payloads: Sequence[bytes]) -> BatchReading:
+        """The batch with these messages (for every row, as ``starts`` says)."""
+        return dataclasses.replace(self, message_starts=starts, message_sender=sender,
+                                   message_payloads=tuple(payloads))
+
+    def messages_of(self, r: int, agent_ids: Sequence[str]) -> dict[str, bytes]:
+        """Row r's messages: sender id -> packed value, in agent order."""
+        if self.message_starts is None or self.message_sender is None:
+            return {}
+        lo, hi = int(self.message_starts[r]), int(self.message_starts[r + 1])
+        return {agent_ids[s]: self.message_payloads[m]
+                for m, s in zip(range(lo, hi), self.message_sender[lo:hi].tolist(),
+                                strict=True)}
+
     def rows(self, lo: int, hi: int) -> BatchReading:
         """Agents ``lo:hi`` of the batch (a host's contiguous share), re-based."""
         s, o = self.starts, self.obstacle_starts
-        return BatchReading(
+        out = BatchReading(
             tick=self.tick, t=self.t, agents=self.agents[lo:hi],
             starts=s[lo : hi + 1] - s[lo], neighbor=self.neighbor[s[lo] : s[hi]],
             neighbor_rel=self.neighbor_rel[s[lo] : s[hi]],
@@ -72,6 +98,11 @@ class BatchReading:
             boundary=self.boundary[lo:hi], heading=self.heading[lo:hi],
             informed=self.informed[lo:hi], position=self.position[lo:hi],
         )
+        m = self.message_starts
+        if m is None or self.message_sender is None:
+            return out
+        return out.with_messages(m[lo : hi + 1] - m[lo], self.message_sender[m[lo] : m[hi]],
+                                 self.message_payloads[m[lo] : m[hi]])
 
     def without(self, cut: Sequence[int]) -> BatchReading:
         """The batch less the rows ``cut`` (agents that get no reading this tick)."""
@@ -79,7 +110,7 @@ class BatchReading:
         s, o = self.starts, self.obstacle_starts
         e = _gather(s, keep)
         m = _gather(o, keep)
-        return BatchReading(
+        out = BatchReading(
             tick=self.tick, t=self.t, agents=self.agents[keep],
             starts=_starts(np.diff(s)[keep]), neighbor=self.neighbor[e],
             neighbor_rel=self.neighbor_rel[e], neighbor_heading=self.neighbor_heading[e],
@@ -87,6 +118,12 @@ class BatchReading:
             boundary=self.boundary[keep], heading=self.heading[keep],
             informed=self.informed[keep], position=self.position[keep],
         )
+        ms = self.message_starts
+        if ms is None or self.message_sender is None:
+            return out
+        g = _gather(ms, keep)
+        return out.with_messages(_starts(np.diff(ms)[keep]), self.message_sender[g],
+                                 [self.message_payloads[x] for x in g.tolist()])
 
     def readings(self, agent_ids: Sequence[str]) -> list[SensorReading]:
         """One :class:`SensorReading` per agent (``agent_ids``: the scenario's ids)."""
@@ -103,7 +140,8 @@ class BatchReading:
                 tick=self.tick, t=self.t, neighbor_ids=tuple(ids[lo:hi]),
                 neighbor_rel=rel[lo:hi], neighbor_heading=heading[lo:hi],
                 obstacle_rel=obstacles[olo:ohi], boundary=boundary[r], heading=own[r],
-                position=where[r] if informed[r] else None))
+                position=where[r] if informed[r] else None,
+                messages=self.messages_of(r, agent_ids)))
         return out
 
 
@@ -114,7 +152,7 @@ def from_readings(readings: Sequence[SensorReading], agents: Sequence[int],
     counts = [len(r.neighbor_ids) for r in readings]
     ocounts = [len(r.obstacle_rel) for r in readings]
     first = readings[0] if readings else None
-    return BatchReading(
+    batch = BatchReading(
         tick=first.tick if first else 0, t=first.t if first else 0.0,
         agents=np.asarray(agents, dtype=np.intp),
         starts=_starts(counts),
@@ -130,6 +168,12 @@ def from_readings(readings: Sequence[SensorReading], agents: Sequence[int],
         position=_pairs([r.position if r.position is not None else (0.0, 0.0)
                          for r in readings]),
     )
+    if not any(r.messages for r in readings):
+        return batch
+    return batch.with_messages(
+        _starts([len(r.messages) for r in readings]),
+        np.array([index[s] for r in readings for s in r.messages], dtype=np.intp),
+        [p for r in readings for p in r.messages.values()])
 
 
 def _gather(starts: IntArray, rows: IntArray) -> IntArray:

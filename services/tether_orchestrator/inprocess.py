@@ -34,6 +34,7 @@ class LocalAgents:
         self.team = Team(scenario, range(len(scenario.agent_ids)))
         self.readings: Readings = []
         self._failed: dict[int, tuple[str, str]] = {}
+        self._mail: tuple[dict[int, bytes], dict[int, str]] = ({}, {})
 
     def send(self, readings: Readings, faults: TickFaults) -> None:
         self.readings = readings
@@ -48,12 +49,16 @@ class LocalAgents:
             commands = replies.commands
             if isinstance(commands, tuple) and not cut and not lost:
                 self._failed = replies.failed
+                self._mail = replies.mail()
                 return commands  # every agent answered: the arrays as they are
             by_agent = commands_by_agent(commands, batch)
         else:
             replies = self._one_by_one(readings, faults)
             by_agent = commands_by_agent(replies.commands, None)
         self._failed = {k: f for k, f in replies.failed.items() if k not in lost}
+        messages, errors = replies.mail()  # a message goes with its command, or is lost
+        self._mail = ({k: m for k, m in messages.items() if k not in lost},
+                      {k: e for k, e in errors.items() if k not in lost})
         return {k: c for k, c in by_agent.items() if k not in lost}
 
     def _one_by_one(self, readings: list[SensorReading], faults: TickFaults) -> Replies:
@@ -79,6 +84,9 @@ class LocalAgents:
 
     def failed(self) -> dict[int, tuple[str, str]]:
         return self._failed
+
+    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
+        return self._mail
 
 
 def run_inprocess(

@@ -40,6 +40,12 @@ class TickFaults:
     command_lost: set[int] = field(default_factory=set)
     delayed: dict[int, int] = field(default_factory=dict)  # agent index -> ticks
     events: list[Event] = field(default_factory=list)
+    # Neighbour messages sent this tick: (recipient index or None for every agent,
+    # probability) of each loss in force, each link drawn on its own (tether_world.network);
+    # recipients whose messages arrive late (index -> ticks); agents cut off both ways.
+    message_loss: list[tuple[int | None, float]] = field(default_factory=list)
+    message_delay: dict[int, int] = field(default_factory=dict)
+    partitioned: set[int] = field(default_factory=set)
 
 
 class FaultPlan:
@@ -53,7 +59,8 @@ class FaultPlan:
         self.noise = scenario.noise
         self._drops = np.random.default_rng([scenario.seed, _DROP_STREAM])
         self._noise = np.random.default_rng([scenario.seed, _NOISE_STREAM])
-        self.max_delay = max((f.ticks for f in self.faults if f.kind == "delay"), default=0)
+        self.max_delay = max((f.ticks for f in self.faults
+                              if f.kind == "delay" and f.channel == "sensor"), default=0)
         self._history: deque[list[SensorReading]] = deque(maxlen=self.max_delay + 1)
         self._active: set[int] = set()
         self.counts: dict[str, int] = {}
@@ -80,9 +87,16 @@ class FaultPlan:
                 cut = {self.index[a] for a in f.agents}
                 out.no_reading |= cut
                 out.command_lost |= cut
+                out.partitioned |= cut
+            elif f.kind == "delay" and f.channel == "neighbour":
+                out.message_delay[self.index[f.agent]] = f.ticks
             elif f.kind == "delay":
                 out.delayed[self.index[f.agent]] = f.ticks
+            elif f.channel == "neighbour":  # drawn per link when the messages are routed
+                out.message_loss.append(
+                    (None if f.agent is None else self.index[f.agent], f.probability))
             elif self._drops.random() < f.probability:
+                assert f.agent is not None  # (required for the sensor and command channels)
                 target = out.no_reading if f.channel == "sensor" else out.command_lost
                 target.add(self.index[f.agent])
                 self._count(f"{f.channel}_dropped")

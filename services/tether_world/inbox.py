@@ -22,9 +22,9 @@ from collections import Counter
 import numpy as np
 
 from tether_bus import keys
-from tether_bus.agentwire import NoCommand, answer_of
-from tether_bus.codec import decode
-from tether_bus.hostwire import commands_from
+from tether_bus.agentwire import NO_LIMIT, NoCommand, answer_of
+from tether_bus.codec import checked_message, decode
+from tether_bus.hostwire import commands_from, messages_from
 from tether_core.controllers import Command
 from tether_core.errors import WireError
 from tether_schemas.wire import HostCommandMsg
@@ -36,8 +36,10 @@ class CommandInbox:
     """Commands for one tick at a time, from agents' own keys only."""
 
     def __init__(self, run: str, agent_ids: tuple[str, ...],
-                 hosts: dict[str, set[int]] | None = None) -> None:
+                 hosts: dict[str, set[int]] | None = None,
+                 message_limit: int = NO_LIMIT) -> None:
         self.run = run
+        self.message_limit = message_limit  # network.max_message_bytes
         self.index = {a: k for k, a in enumerate(agent_ids)}
         self.hosts = hosts or {}  # per-host wire: host id -> its agents' indices
         self._cond = threading.Condition()
@@ -47,6 +49,10 @@ class CommandInbox:
         self._got = np.zeros(len(agent_ids), dtype=bool)
         # Agents that answered the tick without a command: (reason, error).
         self._failed: dict[int, tuple[str, str]] = {}
+        # The tick's neighbour messages (packed) with the commands taken, and why some of
+        # the agents' messages were not sent.
+        self._messages: dict[int, bytes] = {}
+        self._message_errors: dict[int, str] = {}
         self._ignore: set[int] = set()
         self._dead: set[int] = set()  # agents whose liveliness token is gone
         self._revived: set[int] = set()  # tokens back, waited for again from the next tick
@@ -68,6 +74,8 @@ class CommandInbox:
             self._tick = tick
             self._got[:] = False
             self._failed = {}
+            self._messages = {}
+            self._message_errors = {}
             self._ignore = ignore or set()
             self._dead -= self._revived
             self._revived = set()
@@ -84,7 +92,7 @@ class CommandInbox:
             self._drop(key, "per_host_wire")
             return
         try:
-            answer = answer_of(payload)
+            answer = answer_of(payload, self.message_limit)
         except WireError:
             self._drop(key, "malformed")
             return
@@ -101,6 +109,7 @@ class CommandInbox:
         try:
             msg = decode(payload, HostCommandMsg)
             agents, control, phi = commands_from(msg)
+            messages = messages_from(msg)
         except WireError:
             self._drop(key, "malformed")
             return
@@ -109,15 +118,21 @@ class CommandInbox:
             self._drop(key, "not_its_agent")
             return
         failed = [(f.agent, f.reason, f.error) for f in msg.failed]
-        if not {k for k, _, _ in failed} <= group:
+        errors = {e.agent: e.error for e in msg.message_errors}
+        if not ({k for k, _, _ in failed} | set(messages) | set(errors)) <= group:
             self._drop(key, "not_its_agent")
             return
         with self._cond:
+            had = self._got[agents].copy() if msg.tick == self._tick else None
             if not self._take_block_locked(msg.tick, agents, rows, control, phi):
                 for k, c, p in zip(rows, control.tolist(), phi.tolist(), strict=True):
                     self._accept_locked(key, k, Command(msg.tick, (c[0], c[1]), p))
             for k, reason, error in failed:
                 self._accept_locked(key, k, (msg.tick, reason, error))
+            if had is not None:  # the messages of the commands this message brought
+                new = set(agents[~had & self._got[agents]].tolist())
+                self._take_messages_locked({k: m for k, m in messages.items() if k in new},
+                                           {k: e for k, e in errors.items() if k in new})
 
     def _take_block_locked(self, tick: int, agents: np.ndarray, rows: list[int],
                            control: np.ndarray, phi: np.ndarray) -> bool:
@@ -151,11 +166,30 @@ class CommandInbox:
                 self._control[idx] = answer.control
                 self._phi[idx] = answer.phi
                 self._got[idx] = True
+                if answer.message is not None:
+                    self._messages[idx] = answer.message
+                if answer.message_error:
+                    self._message_errors[idx] = answer.message_error
             else:
                 self._failed[idx] = (answer[1], answer[2])
             self._pending.discard(idx)
             if not self._pending:
                 self._cond.notify_all()
+
+    def _take_messages_locked(self, messages: dict[int, bytes], errors: dict[int, str]) -> None:
+        """A host's messages, for its agents whose command this tick was taken, each checked
+        (an agent host of somebody else's may send anything)."""
+        for k, packed in messages.items():
+            try:
+                self._messages[k] = checked_message(packed, self.message_limit)
+            except ValueError as exc:
+                self._message_errors[k] = str(exc)
+        self._message_errors.update(errors)
+
+    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
+        """The tick's messages by sender (packed), and why some agents' were not sent."""
+        with self._cond:
+            return dict(self._messages), dict(self._message_errors)
 
     def set_alive(self, agent: str, alive: bool) -> None:
         """An agent's token came or went: do not wait for a dead agent (any thread)."""

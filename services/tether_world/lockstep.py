@@ -1,7 +1,8 @@
 """The lock-step loop (DESIGN.md, "Lock-step time"), written once for both modes.
 
 Tick k: the fault plan of tick k (its events); every agent's reading of state k,
-less what the faults take away; the agents' commands for tick k, gathered;
+less what the faults take away, with the neighbour messages of tick k-1; the agents'
+commands for tick k, gathered, and their messages routed (tether_world.network);
 assembled in agent order with the miss policy for the missing (and an event
 each); the integration to state k+1; state k+1's readings handed out at once
 (so that distributed agents compute while the world measures); state k+1
@@ -16,6 +17,7 @@ else, and so every bit of the trajectory, comes from this module.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
@@ -23,8 +25,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from tether_core.controllers import Command
+from tether_core.reading import BatchReading
 from tether_world.clock import Clock
 from tether_world.faults import FaultPlan, Readings, TickFaults, assemble, miss_event
+from tether_world.network import Mail, Router
 from tether_world.simulation import Event, RunOutcome, Simulation, finish_metrics
 
 if TYPE_CHECKING:
@@ -61,6 +65,10 @@ class Agents(Protocol):
     def failed(self) -> dict[int, tuple[str, str]]:
         """Agents that answered the tick without a command: (reason, error), the reason
         ``controller_error`` (their controller raised) or ``invalid_command``."""
+
+    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
+        """The tick's neighbour messages by sender (packed), of the commands gathered, and
+        why some agents' messages were not sent."""
 
 
 class Pacer:
@@ -109,8 +117,11 @@ class LockStep:
         self.faults = TickFaults()
         self.last = np.zeros((sim.n, 2))  # the "hold" policy's memory
         self.missed = 0
-        self.counts = {"controller_errors": 0, "commands_invalid": 0}
+        self.counts = {"controller_errors": 0, "commands_invalid": 0, "message_errors": 0}
         self._errors: dict[int, tuple[int, str]] = {}  # agent -> (events so far, last error)
+        self._message_errors: dict[int, tuple[int, str]] = {}  # the same, for messages
+        self.router = Router(sim.sensor, scenario.comm_radius, scenario.seed)
+        self.mail: Mail | None = None  # the messages in the current state's readings
 
     def run(self) -> Stop:
         """From state 0 to the last tick, a stop request or an abort: (status, reason)."""
@@ -137,6 +148,12 @@ class LockStep:
         failed = self.agents.failed()
         for k, (why, error) in sorted(failed.items()):
             self._report_failure(k, why, error)
+        sent, errors = self.agents.messages()
+        for k, error in sorted(errors.items()):
+            self._report_message_error(k, error)
+        if self.rundir is not None and sent:
+            self.rundir.log_messages(sim.tick, sent)
+        self.router.route(sim.tick, sim.pose[:, :2], sim.pairs, sent, len(errors), self.faults)
         assembled = self._assemble(answers)
         if assembled is None:
             late = [a for k, a in enumerate(sim.agent_ids) if k not in answers]
@@ -154,8 +171,10 @@ class LockStep:
             self.missed += event["kind"] == "deadline_missed"
         self.last = control
         sim.advance(control, phi)
+        self.mail = None
         if not sim.done:
             self._hand_out()  # the agents work on k+1 while we measure it
+        sim.message_counts = self.router.counts()
         for event in sim.measure():
             self.emit(event)
         self._state_done()
@@ -169,7 +188,9 @@ class LockStep:
         sim = self.sim
         metrics = finish_metrics(sim, wall, status, mode=mode)
         metrics.update(missed_deadlines=self.missed, stop_reason=reason,
-                       faults=self.plan.counts, controller_errors=self.counts["controller_errors"])
+                       faults=self.plan.counts, controller_errors=self.counts["controller_errors"],
+                       messages=self.router.totals(),
+                       message_errors=self.counts["message_errors"])
         # A command that is not two finite numbers is dropped, as a malformed one on the bus.
         extra["commands_dropped"] = extra.get("commands_dropped", 0) + self.counts[
             "commands_invalid"]
@@ -188,7 +209,13 @@ class LockStep:
         self.faults = faults = self.plan.at(sim.tick)
         for event in faults.events:
             self.emit(event)
-        self.agents.send(self.plan.of_state(sim.read_batch(), sim.agent_ids, faults), faults)
+        readings = self.plan.of_state(sim.read_batch(), sim.agent_ids, faults)
+        self.mail = mail = self.router.mail(sim.tick, faults.no_reading)
+        if len(mail):
+            readings = with_mail(readings, mail, sim.agent_ids)
+            if self.rundir is not None:
+                self.rundir.log_mail(sim.tick, mail)
+        self.agents.send(readings, faults)
 
     def _report_failure(self, k: int, why: str, error: str) -> None:
         """An event for an agent that answered without a command: every invalid command
@@ -207,6 +234,17 @@ class LockStep:
             kind, _, message = error.partition(": ")
             self.emit({**head, "kind": "controller_error", "exception": kind,
                        "message": message})
+
+    def _report_message_error(self, k: int, error: str) -> None:
+        """A message_error event when an agent's message error changes (bounded, as
+        controller errors are); every one is counted."""
+        self.counts["message_errors"] += 1
+        events, last = self._message_errors.get(k, (0, ""))
+        if error != last and events < MAX_ERROR_EVENTS:
+            self._message_errors[k] = (events + 1, error)
+            sim = self.sim
+            self.emit({"tick": sim.tick, "t": sim.t, "agent": sim.agent_ids[k],
+                       "kind": "message_error", "error": error})
 
     def _assemble(self, answers: Answers) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
         if isinstance(answers, tuple):
@@ -232,3 +270,18 @@ class LockStep:
             self.rundir.log_state(self.sim)
         if self.on_state is not None:
             self.on_state(self.sim)
+
+
+def with_mail(readings: Readings, mail: Mail, agent_ids: tuple[str, ...]) -> Readings:
+    """The readings of a state with the neighbour messages due in them."""
+    if isinstance(readings, BatchReading):
+        return readings.with_messages(mail.starts(len(agent_ids)), mail.sender, mail.payloads)
+    out = list(readings)
+    starts = mail.starts(len(agent_ids)).tolist()
+    senders = mail.sender.tolist()
+    for k, r in enumerate(out):
+        lo, hi = starts[k], starts[k + 1]
+        if hi > lo:
+            out[k] = dataclasses.replace(r, messages={
+                agent_ids[senders[m]]: mail.payloads[m] for m in range(lo, hi)})
+    return out

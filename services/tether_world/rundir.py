@@ -20,14 +20,17 @@ import numpy as np
 
 from tether_core.errors import RunDirectoryError
 from tether_core.metrics import SERIES
+from tether_world.messagelog import LOG_NAME as MESSAGES_NAME
+from tether_world.messagelog import MessageLog
 from tether_world.ticklog import LOG_NAME, TickLog, read_log
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
+    from tether_world.network import Mail
     from tether_world.simulation import Simulation
 
 RUN_FILES = ("scenario.json", "trajectory.npz", "metrics.json", "metrics.npz", "events.jsonl",
-             LOG_NAME)
+             LOG_NAME, MESSAGES_NAME)
 
 
 def _jsonable(value: Any) -> Any:
@@ -48,6 +51,7 @@ class RunDirectory:
         self.path = path
         self._events: IO[str] | None = None
         self._log: TickLog | None = None
+        self._messages: MessageLog | None = None
 
     @classmethod
     def create(cls, path: Path, *, force: bool = False) -> RunDirectory:
@@ -59,6 +63,8 @@ class RunDirectory:
                 f"--out {path} already holds a run; choose another folder or pass --force."
             )
         path.mkdir(parents=True, exist_ok=True)
+        for name in (LOG_NAME, MESSAGES_NAME):  # a forced run's logs start afresh
+            (path / name).unlink(missing_ok=True)
         run = cls(path)
         run._events = (path / "events.jsonl").open("w", encoding="utf-8")
         return run
@@ -97,6 +103,19 @@ class RunDirectory:
         self._log.append(sim.tick, sim.t, sim.pose, sim.controls[-1] if sim.controls else None,
                          sim.phis[-1] if sim.phis else None, {k: rows[k][-1] for k in SERIES})
 
+    def log_messages(self, tick: int, sent: dict[int, bytes]) -> None:
+        """Append what the agents sent with their commands of ``tick`` (messages.log)."""
+        self._message_log().sent(tick, sent)
+
+    def log_mail(self, tick: int, mail: Mail) -> None:
+        """Append which messages reached the readings of state ``tick``."""
+        self._message_log().mail(tick, mail)
+
+    def _message_log(self) -> MessageLog:
+        if self._messages is None:
+            self._messages = MessageLog(self.path / MESSAGES_NAME)
+        return self._messages
+
     def write_arrays(
         self, trajectory: dict[str, np.ndarray], series: dict[str, np.ndarray]
     ) -> None:
@@ -129,3 +148,6 @@ class RunDirectory:
         if self._events is not None:
             self._events.close()
             self._events = None
+        if self._messages is not None:
+            self._messages.close()
+            self._messages = None

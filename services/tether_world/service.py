@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tether_bus import keys
-from tether_bus.agentwire import sensor_message, sensor_payloads
+from tether_bus.agentwire import sensor_payload, sensor_payloads
 from tether_bus.codec import decode, pack, pack_arrays
 from tether_bus.config import ZenohOptions, fast_publisher, open_session
 from tether_bus.hostwire import host_sensor_message
@@ -83,7 +83,8 @@ class World:
         # --wire per-host: one reading message per host (id, first agent, end) and tick.
         self.hosts = hosts or []
         self.inbox = CommandInbox(run_id, sim.agent_ids,
-                                  {h: set(range(lo, hi)) for h, lo, hi in self.hosts})
+                                  {h: set(range(lo, hi)) for h, lo, hi in self.hosts},
+                                  sim.scenario.network.max_message_bytes)
         self.sensor_pubs = [] if self.hosts else [fast_publisher(session, keys.sensor(run_id, a))
                                                   for a in sim.agent_ids]
         self.host_pubs = [fast_publisher(session, keys.host_sensor(run_id, h))
@@ -233,7 +234,7 @@ class World:
         if isinstance(readings, BatchReading):
             payloads = sensor_payloads(readings, self.sim.agent_ids)
         else:
-            payloads = [pack(sensor_message(r)) for r in readings]
+            payloads = [sensor_payload(r) for r in readings]
         for k, (payload, pub) in enumerate(zip(payloads, self.sensor_pubs, strict=True)):
             if k not in faults.no_reading:
                 pub.put(payload)
@@ -276,6 +277,9 @@ class World:
 
     def failed(self) -> dict[int, tuple[str, str]]:
         return self.inbox.failed()
+
+    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
+        return self.inbox.messages()
 
 
 def host_groups(agent_ids: tuple[str, ...], per_host: int) -> list[HostGroup]:

@@ -90,6 +90,9 @@ class Simulation:
         self.phis: deque[FloatArray] = deque(maxlen=keep)
         self.task_error = task_error_for(scenario)
         self.series = MetricSeries()
+        # Sent, delivered and dropped neighbour messages of the next state's row (set by
+        # the lock-step loop, which routes them).
+        self.message_counts = (0.0, 0.0, 0.0)
         self.graph = GraphMetrics(self.n)
         self._scan()
         self.watched = self._watched_edges()
@@ -148,6 +151,11 @@ class Simulation:
         self.tick += 1
         self._scan()
 
+    @property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current state's sensing pairs (i, j), i sees j, sorted by i then j."""
+        return self._found.pairs
+
     def _scan(self) -> None:
         """Who sees whom, and which obstacles, in the current state (once per state)."""
         positions = np.ascontiguousarray(self.pose[:, :2])
@@ -194,7 +202,11 @@ class Simulation:
             error=self.task_error.error(self.pose),
             heading_error=float(np.abs(heading).max()) if len(heading) else 0.0,
             edges_broken=float(self.broken_ever.sum()),
+            messages_sent=self.message_counts[0],
+            messages_delivered=self.message_counts[1],
+            messages_dropped=self.message_counts[2],
         )
+        self.message_counts = (0.0, 0.0, 0.0)
         return events
 
     def trajectory(self) -> dict[str, np.ndarray]:
