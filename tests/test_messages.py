@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 import tether
-from runkit import ROOT, tether as tether_cli
+from runkit import ROOT
+from runkit import tether as tether_cli
 from scenkit import paper
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
