@@ -13,7 +13,11 @@ neighbour in range). Nothing here comes from Tether: the wire is the contract
 zenoh binding and msgpack.
 
 The agent answers every reading of tick k with a command stamped k, and exits
-0 on the world's run_stop event (1 if the world went away without one).
+0 on the world's run_stop event (1 if the world went away without one). With
+--say it also broadcasts a neighbour message with each command, a map {"tick": k,
+"from": ID, "heard": [the senders of the messages its reading brought]}, which the
+agents within the scenario's network.comm_radius read with their next reading; the
+messages it hears are the reading's "messages" map (sender id -> value).
 Needs: pip install eclipse-zenoh msgpack
 """
 
@@ -47,9 +51,11 @@ def main() -> int:
     parser.add_argument("-m", "--mode", choices=("peer", "client"), default="peer",
                         help="zenoh session mode (default: peer)")
     parser.add_argument("--gain", type=float, default=0.5, help="k of the law (default 0.5)")
+    parser.add_argument("--say", action="store_true",
+                        help="broadcast a neighbour message with every command")
     parser.add_argument("--log", default=None, metavar="FILE",
                         help="at the end, write one JSON line per reading answered: its "
-                             "tick, neighbours and the answer")
+                             "tick, neighbours, the messages it brought and the answer")
     args = parser.parse_args()
 
     # The keys of DESIGN.md: every key of the run starts with tether/RUN/.
@@ -88,15 +94,19 @@ def main() -> int:
             if tick <= last_tick:
                 return  # a reading we answered already: the world takes one answer per tick
             last_tick = tick
+            heard = reading.get("messages", {})  # absent when no message arrived
             try:
                 control = law(reading["neighbor_rel"], args.gain)
                 answer = {"kind": "command", "tick": tick, "control": control, "phi": 0.0}
+                if args.say:
+                    answer["message"] = {"tick": tick, "from": args.id, "heard": sorted(heard)}
             except Exception as exc:  # say so: the world applies its miss policy at once
                 answer = {"kind": "no_command", "tick": tick, "reason": "controller_error",
                           "error": f"{type(exc).__name__}: {exc}"[:500]}
             publisher.put(msgpack.packb(answer))
             answers.append({"tick": tick, "neighbor_ids": reading.get("neighbor_ids"),
-                            "neighbor_rel": reading.get("neighbor_rel"), "answer": answer})
+                            "neighbor_rel": reading.get("neighbor_rel"), "messages": heard,
+                            "answer": answer})
 
         def on_event(sample: zenoh.Sample) -> None:
             nonlocal status

@@ -223,3 +223,13 @@ def test_no_messages_no_log_and_zero_counts(tmp_path: Path) -> None:
     assert metrics["messages"] == {"sent": 0, "delivered": 0, "dropped": {}}
     assert not (out / "messages.log").exists()
     assert not np.load(out / "metrics.npz")["messages_sent"].any()
+
+
+def test_replay_feeds_the_recorded_messages(tmp_path: Path) -> None:
+    """The Chatter's drift depends on the messages it reads: replaying it identically needs
+    them; a controller that sends other messages is a difference."""
+    _, out = run(chatty(2.0), tmp_path / "run")
+    same = tether_cli("replay", str(out), "--agent", "u3,u7")
+    assert same.returncode == 0 and same.stdout.count("compared, identical") == 2, same.stdout
+    other = tether_cli("replay", str(out), "--agent", "u3", "--params", '{"size": 3}')
+    assert other.returncode == 1 and "message {" in other.stdout, other.stdout

@@ -226,3 +226,40 @@ def test_a_run_id_in_use_on_this_machine_is_refused(tmp_path: Path) -> None:
         pass
     with claim_run_id(run, tmp_path), pytest.raises(RunIdInUse), claim_run_id(run, tmp_path):
         pass
+
+
+@pytest.mark.e2e
+@pytest.mark.usefixtures("no_orphans")
+def test_an_outside_agent_sends_and_receives_neighbour_messages(
+        tmp_path: Path, procs: Processes, monkeypatch: pytest.MonkeyPatch) -> None:
+    from tether_bus.codec import unpack_message
+    from tether_world.messagelog import read_messages
+
+    monkeypatch.setenv("PYTHONPATH", str(ROOT / "tests"))  # the others: controllerkit.Chatter
+    doc = paper("uf_formation", 2.0)
+    doc["task"] = {"kind": "free", "controller": {"use": "controllerkit:Chatter"}}
+    ident, run = "u0", run_id()
+    out = tmp_path / "run"
+    orchestrator = tether_run(procs, scenario_file(tmp_path, doc), out, "--external", ident,
+                              "--run", run, "--agents-per-process", "10",
+                              "--startup-timeout", "60")
+    wait_until(lambda: printed(procs.err("run"), "endpoint")
+               or orchestrator.poll() is not None, 60, "the orchestrator to say where to join")
+    endpoint, = printed(procs.err("run"), "endpoint")
+    log = tmp_path / "answers.jsonl"
+    agent = procs.start("agent", [sys.executable, str(EXAMPLE), "--run", run, "--id", ident,
+                                  "-e", endpoint, "--say", "--log", str(log)])
+    assert orchestrator.wait(180) == 0, procs.err("run")
+    assert agent.wait(30) == 0, procs.out("agent") + procs.err("agent")
+    recorded = read_messages(out)
+    answers = [json.loads(x) for x in log.read_text().splitlines()]
+    assert all(recorded.sent[a["tick"]][0] is not None for a in answers)  # it sent each tick
+    reached = [s for k in recorded.deliveries for s in recorded.deliveries[k][1]]
+    assert reached.count(0) > 0  # ... and the others heard it
+    for a in answers:  # what it heard is what the world delivered to it, decoded
+        mail = recorded.mail(a["tick"])
+        mine = {doc["agents"][s]["id"]: unpack_message(p)
+                for r, s, p in zip(mail.recipient.tolist(), mail.sender.tolist(),
+                                   mail.payloads, strict=True) if r == 0}
+        assert a["messages"] == mine, a["tick"]
+    assert any(a["messages"] for a in answers)

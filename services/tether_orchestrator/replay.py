@@ -27,6 +27,7 @@ neither of them may import the other), like the in-process runner.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -45,6 +46,8 @@ from tether_core.errors import ReplayError, ScenarioError, TetherError
 from tether_core.reading import BatchReading, SensorReading
 from tether_schemas.loading import load_scenario, parse_scenario
 from tether_world.faults import FaultPlan, TickFaults
+from tether_world.messagelog import read_messages
+from tether_world.network import Mail
 from tether_world.simulation import Simulation
 from tether_world.ticklog import LOG_NAME, read_log
 
@@ -235,7 +238,7 @@ class AgentReport:
         if isinstance(recorded, Command) and isinstance(replayed, Command):
             mine = np.array([*replayed.control, replayed.phi], dtype=np.float64)
             theirs = np.array([*recorded.control, recorded.phi], dtype=np.float64)
-            if mine.tobytes() == theirs.tobytes():
+            if mine.tobytes() == theirs.tobytes() and replayed.message == recorded.message:
                 return
             gap = np.abs(mine - theirs)
             if gap[:2].max() > self.max_control[0]:
@@ -260,8 +263,10 @@ def replay(run: RecordedRun, agents: list[int], chosen: list[Choice], first: int
     team = Team(scenario, agents, chosen)
     reports = {k: AgentReport(ids[k], _describe(chosen[k]), restarts=run.restarts.get(k, []),
                               outside=ids[k] in run.external) for k in agents}
+    messages = read_messages(run.path)  # what each agent sent, and what reached whom
     for tick in range(last + 1):
         faults, readings = sensors.at(tick, run.pose[tick], agents)
+        readings = with_recorded_mail(readings, messages.mail(tick), ids)
         t = tick * sensors.dt
         for k in agents:
             report = reports[k]
@@ -288,9 +293,24 @@ def replay(run: RecordedRun, agents: list[int], chosen: list[Choice], first: int
                 report.skipped["unrecorded"] += 1
             else:
                 c = run.control[tick, k]
-                recorded = Command(tick, (float(c[0]), float(c[1])), float(run.phi[tick, k]))
+                recorded = Command(tick, (float(c[0]), float(c[1])), float(run.phi[tick, k]),
+                                   messages.sent.get(tick, {}).get(k))
                 report.note(tick, t, recorded, replayed)
     return [reports[k] for k in agents]
+
+
+def with_recorded_mail(readings: dict[int, SensorReading], mail: Mail,
+                       ids: tuple[str, ...]) -> dict[int, SensorReading]:
+    """The replayed agents' readings with the messages the run delivered to them."""
+    if not len(mail):
+        return readings
+    out = dict(readings)
+    for k, reading in readings.items():
+        at = [m for m, r in enumerate(mail.recipient.tolist()) if r == k]
+        if at:
+            out[k] = dataclasses.replace(reading, messages={
+                ids[int(mail.sender[m])]: mail.payloads[m] for m in at})
+    return out
 
 
 def _describe(choice: Choice) -> str:
@@ -488,4 +508,9 @@ def _format(r: AgentReport) -> str:
 def _answer(a: Answer) -> str:
     if isinstance(a, str):
         return f"no command ({a})"
-    return f"control ({a.control[0]!r}, {a.control[1]!r}), phi {a.phi!r}"
+    text = f"control ({a.control[0]!r}, {a.control[1]!r}), phi {a.phi!r}"
+    if a.message is not None:
+        from tether_bus.codec import unpack_message
+
+        text += f", message {unpack_message(a.message)!r}"
+    return text
