@@ -20,7 +20,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 CAMPAIGNS = {"gain-dt": "gain_dt.yaml", "faults": "faults.yaml"}
-SCRIPTS = {"informed": "informed.py", "initial-graph": "initial_graph.py"}
+SCRIPTS = {"informed": "informed.py", "initial-graph": "initial_graph.py",
+           "connectivity": "connectivity.py"}
 LAMBDA_MAX = 6.77  # the desired graph's largest Laplacian eigenvalue (uf_formation.yaml)
 
 

@@ -23,8 +23,11 @@ from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
 
 EXAMPLES = {"ji-egerstedt": "tether_examples.ji_egerstedt:JiEgerstedt",
-            "leader-follower": "tether_examples.leader_follower:LeaderFollower"}
-SCENARIOS = ("ji_egerstedt", "ji_egerstedt_plain", "leader_follower", "mixed_team")
+            "leader-follower": "tether_examples.leader_follower:LeaderFollower",
+            "lambda2-formation": "tether_examples.connectivity:Lambda2Formation",
+            "flood": "tether_examples.flooding:Flood"}
+SCENARIOS = ("ji_egerstedt", "ji_egerstedt_plain", "leader_follower", "mixed_team",
+             "lambda2_grid", "flood_chain")
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -122,6 +125,52 @@ def test_leader_follower_draws_from_agent_rng_and_is_deterministic() -> None:
     assert first["control"].tobytes() != quiet["control"].tobytes()  # the noise is there
 
 
+@pytest.mark.slow
+def test_the_lambda2_estimates_converge_and_the_law_is_the_papers() -> None:
+    """Each agent's phi is its own lambda_2 estimate, from neighbour messages alone; its
+    motion is the paper's formation law's, bit for bit."""
+    doc = scenario("lambda2_grid", 40.0)
+    sim, _ = run_inprocess(parse_scenario(doc))
+    estimate = sim.trajectory()["phi"]
+    truth = sim.series.arrays()["fiedler"][:-1]
+    last = slice(3 * len(truth) // 4, len(truth))  # from 30 s on
+    error = np.abs(estimate[last] - truth[last, None]) / truth[last, None]
+    assert error.max() < 0.02 and error[-1].max() < 0.01, (error.max(), error[-1].max())
+    paper = dict(doc, task={**doc["task"], "controller": {"use": "formation"}})
+    assert trajectory(paper)["pose"].tobytes() == sim.trajectory()["pose"].tobytes()
+    lossless = dict(doc, faults=[{"kind": "drop_messages", "channel": "neighbour",
+                                  "probability": 1.0, "from": 0.0, "to": 40.0}])
+    deaf = run_inprocess(parse_scenario(lossless))[0].trajectory()["phi"]
+    assert np.abs(deaf[last] - truth[last, None]).min() > 0.1  # no messages, no estimate
+
+
+def hops(xy: np.ndarray, radius: float, source: int) -> list[int]:
+    """BFS hop distances from ``source`` in the proximity graph (d <= radius)."""
+    d = np.sqrt(((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1))
+    far = [-1] * len(xy)
+    far[source], frontier = 0, [source]
+    while frontier:
+        reached = sorted({j for i in frontier for j in np.flatnonzero(d[i] <= radius).tolist()
+                          if far[j] < 0})
+        for j in reached:
+            far[j] = far[frontier[0]] + 1
+        frontier = reached
+    return far
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_flooding_reaches_each_agent_at_its_hop_count(seed: int) -> None:
+    from tether_orchestrator.sweep import seeded_variant
+
+    doc = scenario("flood_chain", 2.0)
+    doc["placement"] = {"kind": "random", "center": [0.0, 0.0], "radius": 4.0}
+    s = parse_scenario(seeded_variant(doc, seed))
+    sim, _ = run_inprocess(s)
+    known = sim.trajectory()["phi"][-1].astype(int).tolist()
+    assert known == hops(s.starts_array()[:, :2], s.world.sensing_radius, 0)
+    assert max(known) > 1
+
+
 # -- distributed, against the in-process run ---------------------------------------------
 
 RUNS = [
@@ -132,6 +181,9 @@ RUNS = [
     ("leader_follower", 10.0, ("--agents-per-process", "3", "--wire", "per-host")),
     ("mixed_team", 8.0, ("--agents-per-process", "3")),
     ("mixed_team", 8.0, ("--agents-per-process", "3", "--wire", "per-host", "--no-recorder")),
+    ("lambda2_grid", 2.0, ("--agents-per-process", "7", "--no-recorder")),
+    ("lambda2_grid", 2.0, ("--agents-per-process", "7", "--wire", "per-host", "--no-recorder")),
+    ("flood_chain", 1.5, ("--no-recorder",)),
 ]
 
 

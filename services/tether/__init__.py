@@ -12,12 +12,14 @@
 
 Register it in your package's entry points (group ``tether.controllers``) or
 name it in a scenario as ``use: package.module:Consensus``; docs/controllers.md
-has the whole story. Everything else in Tether is internal.
+has the whole story. The paper's two laws are here too (``Formation``,
+``Rendezvous``), to build on. Everything else in Tether is internal.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
 from tether_agent.api import AgentInfo, Batch, Command, Controller, Params, Reading
+from tether_agent.laws import Formation, Rendezvous
 from tether_core.errors import (
     ControllerError,
     InputError,
@@ -38,11 +40,13 @@ __all__ = [
     "Command",
     "Controller",
     "ControllerError",
+    "Formation",
     "FormationTask",
     "FreeTask",
     "InputError",
     "Params",
     "Reading",
+    "Rendezvous",
     "RendezvousTask",
     "ScenarioError",
     "SimulationError",
