@@ -37,7 +37,6 @@ LOSS = 0.1
 
 def scenarios() -> dict[str, dict[str, Any]]:
     import yaml
-
     from bench.scenarios import formation
 
     uf = yaml.safe_load((ROOT / "scenarios" / "uf_formation.yaml").read_text())
@@ -153,8 +152,8 @@ tests/test_user_controllers.py checks it on random placements too):
 def flooding() -> list[str]:
     """The flooding example: when each agent first knew the goal, against its hops."""
     import yaml
-
     from bench.scenarios import formation
+
     from tether_orchestrator.inprocess import run_inprocess
     from tether_schemas.loading import parse_scenario
 

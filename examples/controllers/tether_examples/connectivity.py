@@ -59,7 +59,7 @@ class Lambda2Formation(tether.Controller["Lambda2Formation.Params"]):
 
     def __init__(self, agent: tether.AgentInfo, params: Lambda2Formation.Params) -> None:
         super().__init__(agent, params)
-        self.law = tether.Formation(agent, tether.Formation.Params())
+        self.law = tether.Formation(agent, tether.Params())
         y = float(agent.rng.uniform(-1.0, 1.0))
         self.x = {"y": y, "z1": y, "w1": 0.0, "z2": y * y, "w2": 0.0}
 
