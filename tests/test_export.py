@@ -109,7 +109,7 @@ def test_export_refuses_what_is_not_a_finished_run(tmp_path: Path) -> None:
         assert "not a finished run directory" in result.stderr
         assert "no scenario.json" in result.stderr and "Traceback" not in result.stderr
     result = tether("export", str(tmp_path / "nowhere"), "--format", "mcap")
-    assert result.returncode == 2 and "not a directory" in result.stderr
+    assert result.returncode == 2 and "no such run directory" in result.stderr
     assert not list(tmp_path.iterdir())
 
 

@@ -67,7 +67,9 @@ def test_plot_bad_input_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[
     (tmp_path / "empty").mkdir()
     assert tether(["plot", str(tmp_path / "empty")]) == 2
     err = capsys.readouterr().err
-    assert "is not a run directory" in err and "no scenario.json" in err
+    assert f"{tmp_path / 'missing'}: no such run directory." in err
+    assert (f"{tmp_path / 'empty'} is not a finished run directory: no scenario.json, "
+            "trajectory.npz, metrics.npz.") in err
     assert "Traceback" not in err
 
 
@@ -133,5 +135,6 @@ def test_field_bad_run_or_tick_is_exit_2(runs: dict[str, Path], tmp_path: Path,
                    str(tmp_path)]) == 2
     assert tether(["field", str(tmp_path / "missing.yaml"), "--agent", "u1"]) == 2
     err = capsys.readouterr().err
-    assert "the run has ticks 0..60" in err and "no trajectory.npz" in err
+    assert "the run has ticks 0..60" in err
+    assert f"{tmp_path} is not a finished run directory: no scenario.json" in err
     assert "Traceback" not in err

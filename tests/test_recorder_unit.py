@@ -29,6 +29,7 @@ from tether_schemas.scenario import Scenario
 from tether_schemas.wire import EventMsg
 from tether_world.history import History, Request
 from tether_world.rundir import RunDirectory
+from tether_world.runread import read_run
 
 ROOT = Path(__file__).resolve().parent.parent
 MAP_EVERY_TICK = ("agents", "sensing", "graph/links", "graph/escape")
@@ -62,15 +63,14 @@ def rendezvous_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def record(run_dir: Path, rrd: Path, run_id: str = "unit-1", batch: int = 1) -> Path:
     """Log every state and event of ``run_dir`` through FrameLogger into ``rrd``,
     ``batch`` states per call."""
-    from tether_schemas.loading import load_scenario
-
-    scene = Scene.from_scenario(load_scenario(run_dir / "scenario.json"))
+    run = read_run(run_dir)
+    scene = Scene.from_scenario(run.scenario)
     rec, blueprint = service.new_recording(run_id, scene)
     rec.save(str(rrd))
     rec.send_blueprint(blueprint)
     log_scene(rec, scene)
     logger = FrameLogger(rec, scene)
-    states = list(recorded_states(run_dir))
+    states = list(recorded_states(run))
     for k in range(0, len(states), batch):
         logger.log_states(states[k : k + batch])
     logger.log_event(EventMsg(kind="edge_break", tick=3, t=0.3, agents=["u0", "u1"],

@@ -232,6 +232,7 @@ def test_commands_the_miss_policy_filled_are_skipped(uf_run: Path, tmp_path: Pat
     arrays["control"][7, 2] = arrays["control"][6, 2]
     arrays["phi"][7, 2] = np.nan
     np.savez(edited / "trajectory.npz", **arrays)  # type: ignore[arg-type]
+    (edited / "metrics.npz").write_bytes((uf_run / "metrics.npz").read_bytes())
     lines = (uf_run / "events.jsonl").read_text().splitlines(keepends=True)
     late = {"kind": "deadline_missed", "tick": 7, "t": 0.7, "agent": "u2",
             "cause": "deadline", "policy": "hold"}
@@ -287,13 +288,18 @@ def test_bad_params_of_another_law_name_params(rv_run: Path,
     assert code == 2 and err.startswith("tether replay: --params: heading_mode: "), err
 
 
-def test_a_missing_run_directory_is_a_sentence_not_a_traceback(tmp_path: Path) -> None:
+def test_a_missing_run_directory_is_a_sentence_not_a_traceback(uf_run: Path,
+                                                               tmp_path: Path) -> None:
     result = run_tether("replay", str(tmp_path / "nothing"), "--agent", "u0")
     assert result.returncode == 2
     assert result.stderr == f"tether replay: {tmp_path / 'nothing'}: no such run directory.\n"
     result = run_tether("replay", str(tmp_path), "--agent", "u0")
     assert result.returncode == 2
-    assert "no scenario.json here" in result.stderr and "Traceback" not in result.stderr
+    assert result.stderr == (f"tether replay: {tmp_path} is not a run directory: no "
+                             "scenario.json; no states (neither trajectory.npz and metrics.npz "
+                             "nor ticks.log).\n")
+    for name in ("trajectory.npz", "metrics.npz"):
+        (tmp_path / name).write_bytes((uf_run / name).read_bytes())
     (tmp_path / "scenario.json").write_text("{}")
     result = run_tether("replay", str(tmp_path), "--agent", "u0")
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
@@ -334,9 +340,10 @@ def test_files_of_different_runs_are_bad_input(uf_run: Path, tmp_path: Path,
     start = scenario["agents"][4]["start"]
     scenario["agents"][4]["start"] = [start[0] + 1e-9, *start[1:]]
     (tmp_path / "scenario.json").write_text(json.dumps(scenario))
-    (tmp_path / "trajectory.npz").write_bytes((uf_run / "trajectory.npz").read_bytes())
+    for name in ("trajectory.npz", "metrics.npz"):
+        (tmp_path / name).write_bytes((uf_run / name).read_bytes())
     code, _, err = replay(str(tmp_path), "--agent", "u1", capsys=capsys)
     assert code == 2 and "not of the same run" in err, err
     (tmp_path / "trajectory.npz").unlink()
     code, _, err = replay(str(tmp_path), "--agent", "u1", capsys=capsys)
-    assert code == 2 and "neither trajectory.npz nor ticks.log" in err, err
+    assert code == 2 and "neither trajectory.npz and metrics.npz nor ticks.log" in err, err

@@ -1,5 +1,6 @@
 """A finished run directory, loaded once for the exporters: the world's arrays
-(trajectory.npz, metrics.npz), its events and its resolved scenario."""
+(trajectory.npz, metrics.npz), its events and its resolved scenario, as
+tether_world.runread reads and checks them."""
 
 from __future__ import annotations
 
@@ -8,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tether_core.errors import RunDirectoryError
-from tether_recorder.replay import recorded_events, recorded_run_id
+from tether_recorder.replay import recorded_events
 from tether_recorder.scene import Scene
 from tether_schemas.wire import EventMsg
-
-NEEDED = ("scenario.json", "trajectory.npz", "metrics.npz")
+from tether_world.rundir import SCENARIO_NAME
+from tether_world.runread import read_run
 
 
 @dataclass(frozen=True)
@@ -37,24 +37,10 @@ class RunData:
 
 def load_run(path: Path) -> RunData:
     """Load ``path``; a RunDirectoryError (exit 2) if it is not a finished run directory."""
-    from tether_schemas.loading import load_scenario
-
-    if not path.is_dir():
-        raise RunDirectoryError(f"{path} is not a directory")
-    missing = [name for name in NEEDED if not (path / name).exists()]
-    if missing:
-        raise RunDirectoryError(f"{path} is not a finished run directory: no {', '.join(missing)}")
-    scenario = load_scenario(path / "scenario.json")
-    with np.load(path / "trajectory.npz") as traj:
-        t, pose = traj["t"], traj["pose"]
-        control, phi = traj["control"], traj["phi"]
-        ids = tuple(str(a) for a in traj["agent_ids"])
-    with np.load(path / "metrics.npz") as npz:
-        series = {k: npz[k] for k in npz.files if k != "t"}
+    run = read_run(path)
     return RunData(
-        path=path,
-        run_id=recorded_run_id(path) or f"{scenario.name}-{path.resolve().name}",
-        scenario_json=(path / "scenario.json").read_text(encoding="utf-8"),
-        scene=Scene.from_scenario(scenario),
-        agent_ids=ids, t=t, pose=pose, control=control, phi=phi, series=series,
-        events=tuple(recorded_events(path)))
+        path=path, run_id=run.name,
+        scenario_json=(path / SCENARIO_NAME).read_text(encoding="utf-8"),
+        scene=Scene.from_scenario(run.scenario),
+        agent_ids=run.agent_ids, t=run.t, pose=run.pose, control=run.control, phi=run.phi,
+        series=run.series, events=tuple(recorded_events(run)))

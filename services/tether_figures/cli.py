@@ -97,22 +97,20 @@ def field_main(args: argparse.Namespace) -> int:
     return _draw(scenario, args, viewer, tick, pose, out)
 
 
-def _pose(scenario, run: Path | None, at: int | None) -> tuple[int, np.ndarray]:  # type: ignore[no-untyped-def]
+def _pose(scenario, run_dir: Path | None, at: int | None) -> tuple[int, np.ndarray]:  # type: ignore[no-untyped-def]
     from tether_core.errors import RunDirectoryError, UsageError
+    from tether_world.runread import read_run
 
-    if run is None:
+    if run_dir is None:
         return 0, scenario.starts_array()
-    path = run / "trajectory.npz"
-    if not path.exists():
-        raise RunDirectoryError(f"--run {run}: no trajectory.npz (not a finished run directory)")
-    traj = np.load(path)
-    if [str(a) for a in traj["agent_ids"]] != list(scenario.agent_ids):
-        raise RunDirectoryError(f"--run {run}: its agents are not the scenario's")
-    last = len(traj["t"]) - 1
+    run = read_run(run_dir)
+    if run.agent_ids != scenario.agent_ids:
+        raise RunDirectoryError(f"--run {run_dir}: its agents are not the scenario's.")
+    last = run.states - 1
     tick = last if at is None else at
     if not 0 <= tick <= last:
         raise UsageError(f"--at {tick}: the run has ticks 0..{last}")
-    return tick, np.asarray(traj["pose"][tick], dtype=np.float64)
+    return tick, np.asarray(run.pose[tick], dtype=np.float64)
 
 
 def _draw(scenario, args: argparse.Namespace, viewer: ViewerOptions, tick: int,  # type: ignore[no-untyped-def]

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from tether_core.errors import RunDirectoryError
 from tether_core.geometry import norms, wrap_angles
 from tether_core.sensing import close_pairs
 from tether_recorder.scene import (
@@ -28,6 +27,7 @@ from tether_recorder.scene import (
     OBSTACLE,
     Scene,
 )
+from tether_world.runread import read_run
 
 FIGURES = ("initial", "final", "error", "fiedler", "distances", "trajectories")
 # All pairs are plotted up to this many agents; above, the watched edges only.
@@ -46,23 +46,13 @@ class Run:
     scene: Scene
     t: np.ndarray
     pose: np.ndarray  # (T, N, 3)
-    series: dict[str, np.ndarray]
+    series: dict[str, np.ndarray]  # metrics.npz without t
 
     @classmethod
     def load(cls, path: Path) -> Run:
-        from tether_schemas.loading import load_scenario
-
-        if not path.is_dir():
-            raise RunDirectoryError(f"{path} is not a run directory")
-        for name in ("scenario.json", "trajectory.npz", "metrics.npz"):
-            if not (path / name).exists():
-                raise RunDirectoryError(f"{path} is not a finished run directory: no {name}")
-        scene = Scene.from_scenario(load_scenario(path / "scenario.json"))
-        traj = np.load(path / "trajectory.npz")
-        series = dict(np.load(path / "metrics.npz"))
-        if [str(a) for a in traj["agent_ids"]] != list(scene.agent_ids):
-            raise RunDirectoryError(f"{path}: trajectory.npz and scenario.json name other agents")
-        return cls(path, scene, traj["t"], traj["pose"], series)
+        """RunDirectoryError (exit 2) if ``path`` is not a finished run directory."""
+        run = read_run(path)
+        return cls(path, Scene.from_scenario(run.scenario), run.t, run.pose, run.series)
 
 
 def plot_run(run_dir: Path, out: Path | None = None, dpi: int = 150) -> list[Path]:

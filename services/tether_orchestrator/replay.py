@@ -32,6 +32,7 @@ import math
 import sys
 import time
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,12 +42,12 @@ import numpy as np
 from tether_agent.registry import Choice, choices
 from tether_agent.team import CONTROLLER_ERROR, INVALID_COMMAND, Team
 from tether_core.controllers import Command
-from tether_core.errors import ReplayError, ScenarioError, TetherError
+from tether_core.errors import ReplayError, RunDirectoryError, ScenarioError, TetherError
 from tether_core.reading import BatchReading, SensorReading
-from tether_schemas.loading import load_scenario, parse_scenario
+from tether_schemas.loading import parse_scenario
 from tether_world.faults import FaultPlan, TickFaults
+from tether_world.runread import read_run
 from tether_world.simulation import Simulation
-from tether_world.ticklog import LOG_NAME, read_log
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -84,79 +85,42 @@ class RecordedRun:
 
 
 def load_run(path: Path) -> RecordedRun:
-    """DIR's scenario.json, trajectory.npz (or the tick log of a run still going or
-    crashed) and events.jsonl; ReplayError naming the file when one is missing or bad."""
-    if not path.is_dir():
-        raise ReplayError(f"{path}: no such run directory.")
-    if not (path / "scenario.json").is_file():
-        raise ReplayError(f"{path}: no scenario.json here, so this is not a run directory.")
-    try:
-        scenario = load_scenario(path / "scenario.json")
-    except ScenarioError as exc:
-        raise ReplayError(exc.lines()) from None
-    ids = scenario.agent_ids
-    try:
-        if (path / "trajectory.npz").is_file():
-            with np.load(path / "trajectory.npz") as npz:
-                arrays = {k: npz[k] for k in ("pose", "control", "phi", "agent_ids")}
-        elif (path / LOG_NAME).is_file():  # still running, or crashed and not finished
-            arrays = read_log(path / LOG_NAME).trajectory()
-        else:
-            raise ReplayError(f"{path}: neither trajectory.npz nor {LOG_NAME}: the run "
-                              "recorded no states.")
-    except (OSError, ValueError, KeyError) as exc:
-        raise ReplayError(f"{path / 'trajectory.npz'}: cannot read it: {exc}") from None
-    if tuple(str(a) for a in arrays["agent_ids"]) != ids:
-        raise ReplayError(f"{path}: trajectory.npz and scenario.json name other agents.")
-    pose, control, phi = arrays["pose"], arrays["control"], arrays["phi"]
-    n = len(ids)
-    if (pose.ndim != 3 or pose.shape[1:] != (n, 3) or control.shape != (len(pose) - 1, n, 2)
-            or phi.shape != (len(pose) - 1, n)):
-        raise ReplayError(f"{path}: trajectory.npz's arrays do not have the shapes of a run "
-                          f"of {n} agents.")
-    if np.asarray(pose[0], dtype=np.float64).tobytes() != scenario.starts_array().tobytes():
-        raise ReplayError(f"{path}: trajectory.npz does not start where scenario.json's agents "
-                          "start: the two files are not of the same run.")
-    if len(control) == 0:
+    """DIR's scenario, states (trajectory.npz, or the tick log of a run still going or
+    crashed: tether_world.runread) and events; RunDirectoryError when DIR is not a run
+    directory, ReplayError when its states cannot be replayed."""
+    run = read_run(path, tick_log=True)
+    scenario = run.scenario
+    if np.asarray(run.pose[0], dtype=np.float64).tobytes() != scenario.starts_array().tobytes():
+        raise ReplayError(f"{path}: the recorded states do not start where scenario.json's "
+                          "agents start: the two files are not of the same run.")
+    if len(run.control) == 0:
         raise ReplayError(f"{path}: the run stopped before its first command; nothing to "
                           "replay.")
-    misses, restarts = _read_events(path / "events.jsonl", {a: k for k, a in enumerate(ids)})
-    made, external = _how_made(path / "metrics.json")
-    return RecordedRun(path, scenario, pose, control, phi, misses, restarts, made, external)
+    misses, restarts = _read_events(run.events(), {a: k for k, a in enumerate(run.agent_ids)})
+    made, external = _how_made(run.metrics)
+    return RecordedRun(path, scenario, run.pose, run.control, run.phi, misses, restarts, made,
+                       external)
 
 
-def _read_events(path: Path, index: dict[str, int],
+def _read_events(events: Iterable[dict[str, Any]], index: dict[str, int],
                  ) -> tuple[dict[tuple[int, int], str], dict[int, list[int]]]:
     """The miss policy's events (deadline_missed, command_lost) by (tick, agent), and the
-    ticks at which agents' processes were restarted. A torn last line is ignored."""
+    ticks at which agents' processes were restarted."""
     misses: dict[tuple[int, int], str] = {}
     restarts: dict[int, list[int]] = {}
-    if not path.is_file():
-        return misses, restarts
-    with path.open(encoding="utf-8") as f:
-        for line in f:
-            try:
-                event = json.loads(line)
-            except ValueError:
-                continue
-            kind = event.get("kind")
-            if kind in ("deadline_missed", "command_lost") and event.get("agent") in index:
-                misses[(int(event["tick"]), index[event["agent"]])] = str(event.get("cause"))
-            elif kind == "agent_restarted":
-                for a in event.get("agents", ()):
-                    if a in index:
-                        restarts.setdefault(index[a], []).append(int(event["tick"]))
+    for event in events:
+        kind = event.get("kind")
+        if kind in ("deadline_missed", "command_lost") and event.get("agent") in index:
+            misses[(int(event["tick"]), index[event["agent"]])] = str(event.get("cause"))
+        elif kind == "agent_restarted":
+            for a in event.get("agents", ()):
+                if a in index:
+                    restarts.setdefault(index[a], []).append(int(event["tick"]))
     return misses, restarts
 
 
-def _how_made(path: Path) -> tuple[str, frozenset[str]]:
+def _how_made(metrics: dict[str, Any]) -> tuple[str, frozenset[str]]:
     """How metrics.json says the run was made, and its outside agents."""
-    try:
-        metrics = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return "", frozenset()
-    if not isinstance(metrics, dict):
-        return "", frozenset()
     external = frozenset(str(a) for a in metrics.get("external_agents") or ())
     mode = metrics.get("mode")
     if mode == "distributed":
@@ -384,7 +348,7 @@ def main(args: argparse.Namespace) -> int:
         started = time.perf_counter()
         reports = replay(run, agents, chosen, first, last)
         wall = time.perf_counter() - started
-    except ReplayError as exc:
+    except (ReplayError, RunDirectoryError) as exc:
         for line in exc.lines():
             print(f"tether replay: {line}", file=sys.stderr)
         return EXIT_BAD_INPUT

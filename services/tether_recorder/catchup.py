@@ -12,18 +12,21 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tether_bus import keys
 from tether_bus.codec import decode
-from tether_core.errors import WireError
+from tether_core.errors import RunDirectoryError, WireError
 from tether_recorder.frames import describe
-from tether_recorder.replay import recorded_run_id, replay
+from tether_recorder.replay import replay
 from tether_recorder.sink import Sink
 from tether_schemas.history import HistoryMsg
 from tether_schemas.wire import EventMsg, StateMsg
+
+if TYPE_CHECKING:
+    from tether_world.runread import StoredRun
 
 # A history query's answer is a few MB from a local file: this only bounds a world that
 # went away mid-answer.
@@ -220,17 +223,20 @@ class CatchUp:
     def forget_events(self) -> None:
         self.seen.clear()
 
-    def _finished_run(self) -> Path | None:
+    def _finished_run(self) -> StoredRun | None:
         """Our run directory, if it holds this run, finished."""
-        d = self.run_dir
-        if d is None or not all((d / f).exists() for f in ("trajectory.npz", "metrics.npz")):
+        from tether_world.runread import read_run  # not on the live recorder's start-up
+
+        if self.run_dir is None:
             return None
-        if recorded_run_id(d) != self.history.run_id:  # a previous run's files (--force)
+        try:
+            run = read_run(self.run_dir)
+        except RunDirectoryError:  # not finished (or not a run directory at all)
             return None
-        return d
+        return run if run.run_id == self.history.run_id else None  # else a previous run's
 
     def _replay_finished_run(self) -> None:
-        d = self._finished_run()
-        if d is not None:
-            replay(d, self.sink)
-            print(f"recorder: recorded from the finished run directory {d}", flush=True)
+        run = self._finished_run()
+        if run is not None:
+            replay(run, self.sink)
+            print(f"recorder: recorded from the finished run directory {run.path}", flush=True)

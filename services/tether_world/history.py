@@ -1,11 +1,12 @@
 """The world's history queryable (``world/history``): past states and events, read from
 what the world keeps on disk, for a recorder that starts late or is restarted.
 
-Nothing is held in memory for it: states come from the append-only tick log
-(``ticks.log``, random access by tick; a torn last record is not counted), or,
-in the moment between the end of the run and the world's exit, from
-trajectory.npz and metrics.npz (the log is removed once those exist); events
-come from events.jsonl by byte offset (complete lines only). Answers are
+Nothing is held in memory for it while the run goes: states come from the
+append-only tick log (``ticks.log``, random access by tick; a torn last record
+is not counted), or, in the moment between the end of the run and the world's
+exit, from trajectory.npz and metrics.npz (the log is removed once those exist;
+read once, by tether_world.runread, and kept); events come from events.jsonl by
+byte offset (complete lines only). Answers are
 chunked (CHUNK_BYTES per reply) and capped per query (PAGE_BYTES, then
 ``more``), so that neither side ever builds one message per run. The wire form
 is tether_schemas.history.HistoryMsg.
@@ -18,21 +19,23 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 import numpy as np
 
 from tether_bus.codec import pack
+from tether_core.errors import RunDirectoryError
 from tether_core.geometry import FloatArray
 from tether_schemas.history import history_message
-from tether_world.ticklog import LOG_NAME, MAGIC, fields, record_size
+from tether_world.rundir import EVENTS_NAME
+from tether_world.runread import StoredRun, read_run
+from tether_world.ticklog import LOG_NAME, fields, read_header, record_size
 
 CHUNK_BYTES = 2 * 1024 * 1024  # one reply (codec.MAX_PAYLOAD is 16 MB)
 PAGE_BYTES = 8 * 1024 * 1024  # one query's answer at most
-EVENTS_NAME = "events.jsonl"
 
 
 class Params(Protocol):
@@ -84,6 +87,10 @@ class Block:
     metrics: dict[str, FloatArray]
 
 
+# Where states come from: (latest tick, bytes per state, read(first, last) -> Block).
+Source: TypeAlias = tuple[int, int, Callable[[int, int], Block]]
+
+
 class History:
     """Answers history queries for one run directory."""
 
@@ -93,6 +100,7 @@ class History:
         self.key = key
         self.chunk_bytes = chunk_bytes
         self.page_bytes = page_bytes
+        self._finished: Source | None = None
 
     # -- zenoh callback thread ------------------------------------------------------------
     def on_query(self, query: Any) -> None:
@@ -128,16 +136,18 @@ class History:
             b = min(capped, a + per_chunk - 1)
             yield _block_message(read(a, b), latest, more=b == capped < stop)
 
-    def _source(self) -> tuple[int, int, Any] | None:
-        """(latest tick, bytes per state, read(a, b) -> Block), from the log or the npz."""
-        log = self.run_dir / LOG_NAME
+    def _source(self) -> Source | None:
+        """The tick log while there is one, else the finished run's arrays; None: neither."""
         try:
-            return _log_source(log)
+            return _log_source(self.run_dir / LOG_NAME)
         except FileNotFoundError:
             pass
-        if (self.run_dir / "trajectory.npz").exists() and (self.run_dir / "metrics.npz").exists():
-            return _npz_source(self.run_dir)
-        return None
+        if self._finished is None:  # read once: the arrays of a finished run do not change
+            try:
+                self._finished = _finished_source(read_run(self.run_dir))
+            except RunDirectoryError:
+                return None
+        return self._finished
 
     def _events(self, offset: int) -> dict[str, Any]:
         path = self.run_dir / EVENTS_NAME
@@ -162,21 +172,17 @@ class History:
         return -1 if source is None else int(source[0])
 
 
-def _log_source(path: Path) -> tuple[int, int, Any]:
+def _log_source(path: Path) -> Source:
     """The tick log, read by random access: only whole records count (a torn tail waits)."""
     with path.open("rb") as f:
-        if f.read(len(MAGIC)) != MAGIC:
-            raise ValueError(f"{path} is not a Tether tick log")
-        header = json.loads(f.readline())
-        start = f.tell()
+        head = read_header(f, path)
         total = f.seek(0, 2)
-    n, series = len(header["agent_ids"]), list(header["series"])
-    size = record_size(n, len(series))
-    latest = (total - start) // size - 1
+    n, series, size = len(head.agent_ids), head.series, head.size
+    latest = (total - head.start) // size - 1
 
     def read(a: int, b: int) -> Block:
         with path.open("rb") as f:
-            f.seek(start + a * size)
+            f.seek(head.start + a * size)
             body = f.read((b - a + 1) * size)
         _, t, pose, control, phi, columns = fields(body, n, len(series))
         return Block(a, t, pose, control, phi,
@@ -185,16 +191,12 @@ def _log_source(path: Path) -> tuple[int, int, Any]:
     return latest, size, read
 
 
-def _npz_source(run_dir: Path) -> tuple[int, int, Any]:
+def _finished_source(run: StoredRun) -> Source:
     """A finished run's arrays (the moment between write_results and the world's exit)."""
-    traj = np.load(run_dir / "trajectory.npz")
-    series = np.load(run_dir / "metrics.npz")
-    t, pose = traj["t"], traj["pose"]
-    n = pose.shape[1]
-    nan = np.full((1, n), np.nan)
-    control = np.concatenate([np.full((1, n, 2), np.nan), traj["control"]])
-    phi = np.concatenate([nan, traj["phi"]])
-    metrics = {k: series[k] for k in series.files if k != "t"}
+    t, pose, metrics = run.t, run.pose, run.series
+    n = len(run.agent_ids)
+    control = np.concatenate([np.full((1, n, 2), np.nan), run.control])
+    phi = np.concatenate([np.full((1, n), np.nan), run.phi])
 
     def read(a: int, b: int) -> Block:
         return Block(a, t[a:b + 1], pose[a:b + 1], control[a:b + 1], phi[a:b + 1],

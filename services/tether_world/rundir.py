@@ -5,6 +5,8 @@ Events are appended and flushed as they happen, and every state goes to an
 append-only tick log (tether_world.ticklog) as it is computed, so a crash
 leaves every tick and event up to it on disk. The arrays are written when the
 run ends, however it ends; then the tick log is removed.
+
+Reading one back is tether_world.runread's (one reader, one check, for every command).
 """
 
 from __future__ import annotations
@@ -26,8 +28,9 @@ if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
     from tether_world.simulation import Simulation
 
-RUN_FILES = ("scenario.json", "trajectory.npz", "metrics.json", "metrics.npz", "events.jsonl",
-             LOG_NAME)
+SCENARIO_NAME, TRAJECTORY_NAME, SERIES_NAME = "scenario.json", "trajectory.npz", "metrics.npz"
+METRICS_NAME, EVENTS_NAME = "metrics.json", "events.jsonl"
+RUN_FILES = (SCENARIO_NAME, TRAJECTORY_NAME, METRICS_NAME, SERIES_NAME, EVENTS_NAME, LOG_NAME)
 
 
 def _jsonable(value: Any) -> Any:
@@ -60,7 +63,7 @@ class RunDirectory:
             )
         path.mkdir(parents=True, exist_ok=True)
         run = cls(path)
-        run._events = (path / "events.jsonl").open("w", encoding="utf-8")
+        run._events = (path / EVENTS_NAME).open("w", encoding="utf-8")
         return run
 
     @classmethod
@@ -69,12 +72,12 @@ class RunDirectory:
         if not path.is_dir():
             raise RunDirectoryError(f"--out {path} is not a directory.")
         run = cls(path)
-        run._events = (path / "events.jsonl").open("a", encoding="utf-8")
+        run._events = (path / EVENTS_NAME).open("a", encoding="utf-8")
         return run
 
     def write_scenario(self, scenario: Scenario) -> None:
         """The resolved scenario: every default filled, every start resolved."""
-        (self.path / "scenario.json").write_text(scenario.to_json(), encoding="utf-8")
+        (self.path / SCENARIO_NAME).write_text(scenario.to_json(), encoding="utf-8")
 
     def event(self, event: dict[str, Any]) -> None:
         """Append one event line and flush it to the OS, so a crash cannot lose it.
@@ -101,7 +104,7 @@ class RunDirectory:
         self, trajectory: dict[str, np.ndarray], series: dict[str, np.ndarray]
     ) -> None:
         """trajectory.npz and metrics.npz, written to a temporary name and renamed (atomic)."""
-        for name, arrays in (("trajectory.npz", trajectory), ("metrics.npz", series)):
+        for name, arrays in ((TRAJECTORY_NAME, trajectory), (SERIES_NAME, series)):
             tmp = self.path / f".{name}.tmp"
             with tmp.open("wb") as f:
                 np.savez(f, **arrays)  # type: ignore[arg-type]
@@ -123,7 +126,7 @@ class RunDirectory:
 
     def write_metrics(self, metrics: dict[str, Any]) -> None:
         text = json.dumps(_jsonable(metrics), indent=2, sort_keys=True)
-        (self.path / "metrics.json").write_text(text + "\n", encoding="utf-8")
+        (self.path / METRICS_NAME).write_text(text + "\n", encoding="utf-8")
 
     def close(self) -> None:
         if self._events is not None:

@@ -81,20 +81,41 @@ class TickRecords:
                 "agent_ids": np.array(self.agent_ids, dtype=str)}
 
 
+@dataclass(frozen=True)
+class LogHeader:
+    """A tick log's header: whose states, which series, and where the records start."""
+
+    agent_ids: tuple[str, ...]
+    series: tuple[str, ...]
+    start: int  # byte offset of record 0
+
+    @property
+    def size(self) -> int:
+        """Bytes per record."""
+        return record_size(len(self.agent_ids), len(self.series))
+
+
+def read_header(f: IO[bytes], path: Path) -> LogHeader:
+    """The header of the log open as ``f`` (at its start); ValueError if it is none."""
+    if f.read(len(MAGIC)) != MAGIC:
+        raise ValueError(f"{path} is not a Tether tick log")
+    try:
+        header = json.loads(f.readline())
+        return LogHeader(tuple(header["agent_ids"]), tuple(header["series"]), f.tell())
+    except (ValueError, KeyError, TypeError):
+        raise ValueError(f"{path} has no valid tick log header") from None
+
+
 def read_log(path: Path) -> TickRecords:
     """Every complete record: ids, series names, and arrays per field (a torn tail is ignored)."""
-    raw = path.read_bytes()
-    if not raw.startswith(MAGIC):
-        raise ValueError(f"{path} is not a Tether tick log")
-    head_end = raw.index(b"\n", len(MAGIC))
-    header = json.loads(raw[len(MAGIC):head_end])
-    ids, series = tuple(header["agent_ids"]), tuple(header["series"])
-    size = record_size(len(ids), len(series))
-    body = raw[head_end + 1:]
-    count = len(body) // size
-    _, t, pose, control, phi, columns = fields(body[: count * size], len(ids), len(series))
+    with path.open("rb") as f:
+        head = read_header(f, path)
+        body = f.read()
+    series = head.series
+    whole = len(body) // head.size * head.size
+    _, t, pose, control, phi, columns = fields(body[:whole], len(head.agent_ids), len(series))
     return TickRecords(
-        agent_ids=ids,
+        agent_ids=head.agent_ids,
         t=t.copy(),
         pose=pose.copy(),
         control=control[1:].copy(),
