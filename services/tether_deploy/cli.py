@@ -123,6 +123,8 @@ def _up(plan: Plan, scenario: Scenario, quiet: bool, hosts_file: Path) -> int:
     try:
         with progress_bar(name, enabled=not quiet) as progress:
             metrics = up(plan, scenario, say, progress)
+    except DeployError:  # a host's failure: "tether-deploy: host H: ...", from main
+        raise
     except SimulationError as exc:
         print(f"tether-deploy: the run failed: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -18,8 +18,8 @@ from tether_bus.config import open_session
 from tether_core.errors import DeployError
 from tether_deploy.plan import Plan, Service
 from tether_deploy.transport import Target
-from tether_orchestrator.attach import Attached
-from tether_orchestrator.distributed import Progress
+from tether_orchestrator.attach import drive
+from tether_orchestrator.follow import Follower, Progress
 from tether_orchestrator.starters import Child, Children
 
 if TYPE_CHECKING:
@@ -31,7 +31,7 @@ EXIT_GRACE_S = 15.0  # after run_stop, for the world and the recorder to close t
 
 
 class HostCheck(Children):
-    """The started services, as ``Attached.wait_for`` asks for "dead children".
+    """The started services, as ``Follower.wait_for`` asks for "dead children".
 
     A dead service raises a DeployError naming its host and quoting its log;
     except the recorder, which the run can do without (as in ``tether run``):
@@ -132,7 +132,7 @@ def up(plan: Plan, scenario: Scenario, say: Say, progress: Progress | None = Non
                 start_stage(routers, say)
                 started += routers
         with connect(plan, timeout, lambda: check_alive(started)) as session, \
-                Attached(session, scenario, plan.run_id, say) as run:
+                Follower(session, plan.run_id, say) as run:
             say(f"  reached the router at {plan.connect}")
             for stage in (1, 2):
                 services = plan.stage(stage)
@@ -145,7 +145,7 @@ def up(plan: Plan, scenario: Scenario, say: Say, progress: Progress | None = Non
                 skipped |= {t for s in services for t in s.tokens} - tokens
                 say(f"  alive: {_count([s for s in services if s.tokens - skipped])}")
             say(f"running {scenario.name} ({scenario.time.ticks} ticks)")
-            metrics = run.drive(progress, first_state_timeout=timeout)
+            metrics = drive(run, scenario, progress, first_state_timeout=timeout)
         linger = plan.hosts.recorder.linger if plan.hosts.recorder else 0.0
         _await_exit([s for s in started if s.stage > 0], EXIT_GRACE_S + linger, say)
         return metrics

@@ -8,11 +8,12 @@
    that never came. Outside agents (``external``: agents this run does not start, such
    as robots or programs in other languages, docs/agents.md) are waited for like the
    others, after the orchestrator has said what they need (tether_orchestrator.runid).
-4. Tell the world to start; follow its state for progress and its events for the
-   end of the run (see :meth:`Watch.over`).
-5. On the last tick, Ctrl-C or the death of the world or an agent: make the world
-   finish the run directory (stop with a reason), give the recorder time to log
-   the end, then stop every process; add to metrics.json how the run was made.
+4. Tell the world to start and follow the run until the world's process exits
+   (tether_orchestrator.follow, with this run's side: :class:`OwnProcesses`, the
+   supervisor and the processes it restarts; see :meth:`Watch.over`).
+5. On an agent process that cannot be kept alive, or Ctrl-C: make the world
+   finish the run directory (stop with a reason); then give the recorder time to
+   log the end, stop every process, and add to metrics.json how the run was made.
 
 The recorder never holds the run back: its death is not a reason to stop, and
 the world does not wait for it (it is only a subscriber); the supervisor
@@ -22,17 +23,26 @@ restarts it, and it catches up from the world's history.
 from __future__ import annotations
 
 import json
-import threading
 import time
 from collections.abc import Callable, Collection
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tether_bus import keys
-from tether_bus.codec import decode, pack, tick_of_state
+from tether_bus.codec import pack
 from tether_bus.config import ZenohOptions, open_session
-from tether_core.errors import SimulationError, WireError
+from tether_core.errors import SimulationError
+from tether_orchestrator.follow import (
+    RECORDER_TOKEN,
+    STOP_GRACE_S,
+    WORLD_TOKEN,
+    Follower,
+    Progress,
+    Say,
+    Watch,
+    await_tokens,
+)
 from tether_orchestrator.runid import (
     new_run_id,
     outside_agent_notes,
@@ -51,8 +61,8 @@ from tether_orchestrator.starters import (
     tether_command,
 )
 from tether_orchestrator.supervisor import Supervisor
-from tether_schemas.wire import EventMsg
 from tether_world.rundir import RunDirectory
+from tether_world.runread import read_events
 from tether_world.service import host_groups
 from tether_world.simulation import RunOutcome
 from tether_world.ticklog import LOG_NAME
@@ -61,72 +71,8 @@ if TYPE_CHECKING:
     from tether_recorder.options import ViewerOptions
     from tether_schemas.scenario import Scenario
 
-# progress(tick, ticks, note): note is "paused" while an operator holds the clock.
-Progress = Callable[[int, int, str], None]
-Say = Callable[[str], None]
 # After the world has finished: how long the recorder may take to log the rest.
 RECORDER_GRACE = 60.0
-
-
-@dataclass
-class Watch:
-    """What the orchestrator learns from the bus: who is alive, how far the world got."""
-
-    run_id: str
-    alive: set[str] = field(default_factory=set)
-    gone: set[str] = field(default_factory=set)
-    tick: int = 0
-    changed: threading.Event = field(default_factory=threading.Event)
-    stop: dict[str, Any] | None = None  # the world's run_stop event, once it came
-    paused: bool = False  # an operator holds the clock (tether ctl)
-
-    def on_token(self, sample: Any) -> None:
-        import zenoh
-
-        parsed = keys.parse_alive(self.run_id, str(sample.key_expr))
-        if parsed is None:
-            return
-        name = f"{parsed[0]}/{parsed[1]}"
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.alive.add(name)
-        else:
-            self.alive.discard(name)
-            self.gone.add(name)
-        self.changed.set()
-
-    def on_state(self, sample: Any) -> None:
-        tick = tick_of_state(sample.payload.to_bytes())  # the tick only: no pose validated
-        if tick is None:
-            return
-        self.tick = tick
-        self.changed.set()
-
-    def on_event(self, sample: Any) -> None:
-        """Of the events, the world's run_stop (the end of the run) and an operator's pause
-        and resume (for the progress bar) matter here."""
-        try:
-            event = decode(sample.payload.to_bytes(), EventMsg)
-        except WireError:
-            return
-        if event.kind in ("paused", "resumed", "stepped"):
-            self.paused = event.kind == "paused"
-            self.changed.set()
-        if event.kind == "run_stop":
-            self.stop = event.model_dump()
-            self.changed.set()
-
-    def over(self, ticks: int) -> bool:
-        """Has the world ended the run (of ``ticks`` ticks)?
-
-        Yes once it has published the state of the last tick (it awaits no command after
-        it) or its run_stop (which also ends a run stopped early). Agent processes exit by
-        themselves on run_stop, so from then on an agent process that ends has not died:
-        the supervisor reports no death and restarts nothing. The last state leaves the
-        world before run_stop, so it is normally seen before any agent has exited; an
-        agent that is still quicker than us exits with 0, which the supervisor does not
-        take for a death either (tether_orchestrator.supervisor).
-        """
-        return self.stop is not None or self.tick >= ticks
 
 
 def agent_groups(agent_ids: tuple[str, ...], per_process: int) -> list[list[str]]:
@@ -185,7 +131,6 @@ def run_distributed(
         child_opts = zenoh_options.with_(connect=(endpoint,))
     outside = set(external)
     children = Children(run.path / "logs")
-    watch = Watch(run_id)
     started = time.perf_counter()
     try:
         # Every child first: forking is only safe before our own zenoh session exists.
@@ -210,9 +155,9 @@ def run_distributed(
             for line in outside_agent_notes(run_id, external, child_opts):
                 (say or _ignore)(line)
         with open_session(child_opts) as session:
-            startup = _drive(session, scenario, run_id, watch, world, children,
-                             startup_timeout, progress, started, say or _ignore, specs,
-                             external)
+            startup, watch = _drive(session, scenario, run_id, world, children,
+                                    startup_timeout, progress, started, say or _ignore, specs,
+                                    external)
         _await_recorder(children, recorder, watch, say or _ignore)
     finally:
         children.stop_all()
@@ -326,39 +271,58 @@ def _host_target(scenario: Scenario, run_id: str, ids: list[str], opts: ZenohOpt
     return 0
 
 
-def _drive(session: Any, scenario: Scenario, run_id: str, watch: Watch, world: Child,
+def _drive(session: Any, scenario: Scenario, run_id: str, world: Child,
            children: Children, startup_timeout: float, progress: Progress | None,
            started: float, say: Say, specs: list[ServiceSpec],
-           external: Collection[str] = ()) -> float:
-    """Wait for every token, start the clock, follow the run; the start-up time in s."""
-    control = session.declare_publisher(keys.control(run_id))
+           external: Collection[str] = ()) -> tuple[float, Watch]:
+    """Wait for every token, start the clock, follow the run until the world exits; the
+    start-up time in s, and what was seen of the run."""
     events = session.declare_publisher(keys.events(run_id))
     supervisor = Supervisor(children, specs, scenario, lambda e: events.put(pack(e)))
-    with (
-        session.liveliness().declare_subscriber(keys.alive_all(run_id), watch.on_token,
-                                                history=True),
-        session.declare_subscriber(keys.state(run_id), watch.on_state),
-        session.declare_subscriber(keys.events(run_id), watch.on_event),
-    ):
-        try:
-            expected = {"world/world"} | expected_tokens(scenario, specs)
+    with Follower(session, run_id, say) as follower:
+        watch = follower.watch
+        own = OwnProcesses(world, supervisor, watch, scenario.time.ticks)
+        grace = max(STOP_GRACE_S, scenario.lockstep.deadline * 2)
+        with follower.interruptible(own, grace):  # Ctrl-C in the wait stops the world too
+            expected = {WORLD_TOKEN} | expected_tokens(scenario, specs)
             if children.current(RECORDER) is not None:
-                expected.add("recorder/recorder")
+                expected.add(RECORDER_TOKEN)
             await_tokens(watch, expected, children, startup_timeout, say,
                          outside={f"agent/{a}" for a in external})
             startup = time.perf_counter() - started
-            control.put(pack({"kind": "start", "reason": ""}))
-            reason = _follow(watch, world, supervisor, scenario.time.ticks, progress)
-            if reason:
-                control.put(pack({"kind": "stop", "reason": reason}))
-            if children.wait(world, timeout=max(10.0, scenario.lockstep.deadline * 2)) is None:
-                raise SimulationError("The world service did not finish the run in time.")
-            supervisor.after_run(watch.tick)  # a recorder awaiting its restart starts now
-        except KeyboardInterrupt:
-            control.put(pack({"kind": "stop", "reason": "interrupted (Ctrl-C)"}))
-            children.wait(world, timeout=10.0)
-            raise
-    return startup
+            follower.follow(scenario.time.ticks, progress, side=own, grace=grace)
+        _check_router(children)  # the world may have raced to the end without it
+        if world.exited() is None:
+            raise SimulationError("The world service did not finish the run in time.")
+        supervisor.after_run(watch.tick)  # a recorder awaiting its restart starts now
+    return startup, watch
+
+
+@dataclass
+class OwnProcesses:
+    """`tether run`'s side of the follow (tether_orchestrator.follow.Side): the exit of the
+    world's process ends the run; the supervisor keeps the agents (and the recorder)
+    going, and gives up with a reason; a ``--secure`` run's router must live."""
+
+    world: Child
+    supervisor: Supervisor
+    watch: Watch
+    ticks: int
+
+    def world_done(self) -> bool:
+        return self.world.exited() is not None
+
+    def reason(self) -> str:
+        """Once the run is over (:meth:`Watch.over`) the agents' exits are the end of the
+        run, not deaths."""
+        reason = self.supervisor.poll(self.watch.tick, over=self.watch.over(self.ticks))
+        if reason:
+            return reason
+        _check_router(self.supervisor.children)
+        return ""
+
+    def settle(self, timeout: float) -> None:
+        self.supervisor.children.wait(self.world, timeout=timeout)
 
 
 def expected_tokens(scenario: Scenario, specs: list[ServiceSpec]) -> set[str]:
@@ -366,70 +330,6 @@ def expected_tokens(scenario: Scenario, specs: list[ServiceSpec]) -> set[str]:
     one per agent host."""
     hosts = {f"host/{s.host}" for s in specs if s.host}
     return hosts or {f"agent/{a}" for a in scenario.agent_ids}
-
-
-def await_tokens(watch: Watch, expected: set[str], children: Children, timeout: float,
-                  say: Say | None = None, outside: Collection[str] = ()) -> None:
-    """Until every ``role/id`` of ``expected`` is alive; SimulationError naming the missing
-    ones at ``timeout``, or at once if a child died. ``outside``: the tokens of outside
-    agents, which nobody here starts: named apart ("outside agent(s) ... never joined")."""
-    end = time.monotonic() + timeout
-    while not expected <= watch.alive:
-        dead = children.dead()
-        recorder = next((c for c in dead if c.name == RECORDER), None)
-        if recorder is not None and "recorder/recorder" in expected:
-            expected.discard("recorder/recorder")  # the run goes on without a recording
-            (say or _ignore)(recorder.death_message("before the run started")
-                             + " The run goes on without a recording.")
-        dead = [c for c in dead if c.name != RECORDER]
-        if dead:
-            raise SimulationError(dead[0].death_message("before the run started"))
-        left = end - time.monotonic()
-        if left <= 0:
-            raise SimulationError(_never_came(expected - watch.alive, set(outside), timeout,
-                                              watch.run_id))
-        watch.changed.clear()
-        watch.changed.wait(min(left, 0.2))
-
-
-def _never_came(missing: set[str], outside: set[str], timeout: float, run_id: str) -> str:
-    """The start-up timeout's message: the outside agents that never joined, then the
-    services of the run that never came alive (at most 20 names each)."""
-
-    def names(tokens: list[str]) -> str:
-        listed = ", ".join(m.split("/", 1)[1] for m in tokens[:20])
-        return listed + (f" and {len(tokens) - 20} more" if len(tokens) > 20 else "")
-
-    theirs, ours = sorted(missing & outside), sorted(missing - outside)
-    parts = []
-    if theirs:
-        parts.append(f"outside agent(s) {names(theirs)} never joined within {timeout:g} s "
-                     f"(run id {run_id}; what they need was printed before the wait, "
-                     "docs/agents.md).")
-    if ours:
-        parts.append(f"{len(ours)} service(s) never came alive within {timeout:g} s: "
-                     f"{names(ours)}.")
-    return " ".join(parts)
-
-
-def _follow(watch: Watch, world: Child, supervisor: Supervisor, ticks: int,
-            progress: Progress | None) -> str:
-    """Until the world exits: progress, process faults and restarts; a reason to stop if
-    an agent process cannot be kept alive. Once the run is over (:meth:`Watch.over`) the
-    agents' exits are the end of the run, not deaths."""
-    while world.exited() is None:
-        if progress is not None:
-            progress(watch.tick, ticks, "paused" if watch.paused else "")
-        reason = supervisor.poll(watch.tick, over=watch.over(ticks))
-        if reason:
-            return reason
-        _check_router(supervisor.children)
-        watch.changed.clear()
-        watch.changed.wait(0.05)
-    _check_router(supervisor.children)  # the world may have raced to the end without it
-    if progress is not None:
-        progress(watch.tick, ticks, "")
-    return ""
 
 
 def _check_router(children: Children) -> None:
@@ -447,7 +347,7 @@ def _await_recorder(children: Children, viewer: ViewerOptions | None, watch: Wat
     child = children.current(RECORDER)
     if child is None or viewer is None:
         return
-    if "recorder/recorder" not in watch.alive | watch.gone:
+    if RECORDER_TOKEN not in watch.alive | watch.gone:
         return  # it never came alive; await_tokens said so
     code = children.wait(child, timeout=RECORDER_GRACE + viewer.linger)
     if code is None:
@@ -483,15 +383,13 @@ def _ignore(_: str) -> None:
 def _process_fault_counts(path: Path) -> dict[str, int]:
     """Kills, stalls, deaths and restarts, counted from the events the world recorded."""
     counts: dict[str, int] = {}
-    with (path / "events.jsonl").open(encoding="utf-8") as f:
-        for line in f:
-            event = json.loads(line)
-            kind = event.get("kind")
-            key = {"fault_injected": str(event.get("fault")), "agent_died": "agent_deaths",
-                   "agent_restarted": "agent_restarts", "recorder_died": "recorder_deaths",
-                   "recorder_restarted": "recorder_restarts"}.get(kind or "")
-            if key:
-                counts[key] = counts.get(key, 0) + 1
+    for event in read_events(path):
+        kind = event.get("kind")
+        key = {"fault_injected": str(event.get("fault")), "agent_died": "agent_deaths",
+               "agent_restarted": "agent_restarts", "recorder_died": "recorder_deaths",
+               "recorder_restarted": "recorder_restarts"}.get(kind or "")
+        if key:
+            counts[key] = counts.get(key, 0) + 1
     return counts
 
 
