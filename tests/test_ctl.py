@@ -223,5 +223,6 @@ def test_with_secure_only_the_operator_may_control_the_run(tmp_path: Path) -> No
     assert metrics["status"] == "stopped" and metrics["stop_reason"] == "enough"
     assert metrics["stopped_by"] == "operator"
     router_log = (out / "logs" / "router.log").read_text()
-    assert any("Username(agent-r0)" in x and "is unauthorized to" in x and "ctl" in x
-               for x in router_log.splitlines())
+    # ctl waits for the world's token first: an agent may not even watch it.
+    assert any("Username(agent-r0)" in x and "is unauthorized to" in x
+               and ("ctl" in x or "alive/world/world" in x) for x in router_log.splitlines())
