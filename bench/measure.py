@@ -35,6 +35,10 @@ def scenario_doc(spec: dict[str, Any]) -> dict[str, Any]:
         doc = GENERATORS[spec["task"]](spec["n"], duration=spec["duration"])
     if "fiedler_every" in spec:
         doc["metrics"] = {"fiedler_every": spec["fiedler_every"]}
+    if spec.get("messages"):  # bench/talk.py: the same law, and a message every tick
+        doc["task"]["controller"] = {"use": "talk:Talking",
+                                     "params": {"size": spec["messages"]}}
+        doc["network"] = {"max_message_bytes": max(256, spec["messages"])}
     return doc
 
 
@@ -119,8 +123,11 @@ def tether_run(spec: dict[str, Any]) -> dict[str, Any]:
                      "--wire", spec.get("wire", "per-agent")]
         if not spec.get("recorder", False):
             argv.append("--no-recorder")
+        # (the agent processes import bench/talk.py for the "messages" rows)
+        env = os.environ | {"PYTHONPATH": os.pathsep.join(
+            p for p in (str(HERE), os.environ.get("PYTHONPATH", "")) if p)}
         process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True)
+                                   stderr=subprocess.PIPE, text=True, env=env)
         sampler = RssSampler(process.pid)
         _, err = process.communicate(timeout=1800)
         memory = sampler.summary()

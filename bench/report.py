@@ -31,7 +31,8 @@ def markdown(results: dict[str, Any]) -> str:
     lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB, Linux "
              f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
              f"{results['when']}; `{results['command']}`.", ""]
-    lines += _targets(results) + _uf(results) + _scale(results) + _big(results)
+    lines += _targets(results) + _uf(results) + _messages(results) + _scale(results)
+    lines += _big(results)
     lines += _sensing(results)
     lines += _memory(results) + _equality(results)
     return "\n".join(lines) + "\n"
@@ -107,6 +108,28 @@ def _uf(results: dict[str, Any]) -> list[str]:
         f"Start-up until the first tick: {_fmt(rec.get('startup_s'), 2)} s with the recorder; "
         f"recorder overhead {_overhead(_rate(norec), _rate(rec))}.", "",
     ]
+
+
+def _messages(results: dict[str, Any]) -> list[str]:
+    """Issue 21: each run with a 64-byte message from every agent every tick, against the
+    same run without messages, in this same suite run."""
+    talk_uf = _rate(_find(results, "messages", mode="distributed", n=None))
+    quiet_uf = _rate(_find(results, "uf", kind="run", mode="distributed", recorder=None))
+    lines = ["**Neighbour messages** (issue 21: every agent sends 64 bytes to its neighbours "
+             "every tick; the same run without messages in this run):", "",
+             "| run | with messages (ticks/s) | without | ratio | target |",
+             "|---|---|---|---|---|",
+             f"| uf_formation, 20 agent processes, no recorder | {_fmt(talk_uf)} "
+             f"| {_fmt(quiet_uf)} | {_ratio(talk_uf, quiet_uf)} | ≥ 0.85 |"]
+    big = [r for r in results["rows"] if r["group"] == "messages" and r["spec"].get("n")]
+    for row in big:
+        spec = row["spec"]
+        quiet = _rate(_find(results, "scale", kind="run", mode="distributed", task="formation",
+                            n=spec["n"], wire="per-host", recorder=True))
+        lines.append(f"| grid formation, {spec['n']} agents over {results['hosts']} hosts, "
+                     f"per-host wire, recorder on | {_fmt(_rate(row))} | {_fmt(quiet)} "
+                     f"| {_ratio(_rate(row), quiet)} | ≥ 0.7 |")
+    return [*lines, ""]
 
 
 def _overhead(without: float | None, with_: float | None) -> str:

@@ -82,6 +82,8 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         ("uf", {"kind": "run", "mode": "distributed", **uf, "recorder": True}),
         ("uf", {"kind": "run", "mode": "distributed", **uf}),
         ("uf", {"kind": "run", "mode": "inprocess", **uf}),
+        # the same run, every agent sending a 64-byte message every tick (issue 21)
+        ("messages", {"kind": "run", "mode": "distributed", **uf, "messages": 64}),
     ]
     for n in sizes:
         per = max(1, -(-n // hosts))
@@ -105,6 +107,10 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         steps.append(("scale", {"kind": "run", "mode": "distributed", "task": "formation", "n": n,
                                 "duration": duration_for(n), "per_process": -(-n // hosts),
                                 "wire": "per-host"}))
+        steps.append(("messages", {"kind": "run", "mode": "distributed", "per_process":
+                                   -(-n // hosts), "wire": "per-host", "recorder": True,
+                                   "task": "formation", "n": n, "duration": duration_for(n),
+                                   "messages": 64}))
     for n in big:
         grid = {"task": "formation", "n": n, "duration": duration_for(n)}
         for every in (1, 10):

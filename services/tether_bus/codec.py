@@ -9,6 +9,7 @@ agent host).
 
 from __future__ import annotations
 
+import functools
 from typing import Any, TypeVar
 
 import msgpack
@@ -142,16 +143,29 @@ def _check_keys(value: Any) -> None:
 
 def pack_with_raw(message: dict[str, Any], raw: dict[str, bytes]) -> bytes:
     """:func:`pack` of ``message`` with more entries whose values are packed already (a
-    map of routed messages, say): no decoding and packing again on the way."""
-    parts = [_header(len(message) + len(raw), 0x80, b"\xde", b"\xdf")]
-    parts.extend(pack(k) + pack(v) for k, v in message.items())
-    parts.extend(pack(k) + v for k, v in raw.items())
+    map of routed messages, say): no decoding and packing again on the way. One packb of
+    ``message`` (a call per field costs more than the packing), its map header redone."""
+    body = pack(message)
+    first = body[0]
+    skip = 1 if 0x80 <= first <= 0x8F else 3 if first == 0xDE else 5
+    parts = [_header(len(message) + len(raw), 0x80, b"\xde", b"\xdf"), body[skip:]]
+    for k, v in raw.items():
+        parts += (_packed_str(k), v)
     return b"".join(parts)
 
 
 def raw_map(items: dict[str, bytes]) -> bytes:
-    """A msgpack map of values packed already."""
-    return pack_with_raw({}, items)
+    """A msgpack map of values packed already (keys: str)."""
+    parts = [_header(len(items), 0x80, b"\xde", b"\xdf")]
+    for k, v in items.items():
+        parts += (_packed_str(k), v)
+    return b"".join(parts)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _packed_str(key: str) -> bytes:
+    """A map key as msgpack (agent ids and field names recur every tick)."""
+    return pack(key)
 
 
 def checked_message(packed: bytes, limit: int) -> bytes:
