@@ -44,7 +44,10 @@ def test_measurements_and_report(tmp_path: Path) -> None:
 def test_the_plan_covers_every_figure() -> None:
     steps = plan([20, 1000], 4, [10000], quick=False)
     groups = {g for g, _ in steps}
-    assert groups == {"uf", "scale", "big", "sensing", "memory"}
+    assert groups == {"uf", "scale", "big", "sensing", "memory", "messages"}
+    # issue 21: uf_formation and the largest per-host run again, with messages
+    talk = [s for g, s in steps if g == "messages"]
+    assert [s.get("n") for s in talk] == [None, 1000] and all(s["messages"] == 64 for s in talk)
     per_host = [s for g, s in steps if s.get("wire") == "per-host" and s.get("n") == 1000]
     assert all(s["per_process"] == 250 for s in per_host)
     # lambda_2's share of the rendezvous gap: the same run with it every 10th tick
