@@ -34,6 +34,17 @@ try:
 except PackageNotFoundError:  # run from a source tree that was never installed
     __version__ = "0+unknown"
 
+
+
+def __getattr__(name: str) -> object:
+    """``tether.envs`` (learned controllers, docs/learning.md) on first use."""
+    if name == "envs":
+        import importlib
+
+        return importlib.import_module("tether.envs")
+    raise AttributeError(f"module 'tether' has no attribute {name!r}")
+
+
 __all__ = [
     "AgentInfo",
     "Batch",

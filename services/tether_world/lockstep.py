@@ -125,8 +125,7 @@ class LockStep:
 
     def run(self) -> Stop:
         """From state 0 to the last tick, a stop request or an abort: (status, reason)."""
-        self._state_done()
-        self._hand_out()
+        self.start()
         self.pacer.restart()
         while not self.sim.done:
             self._hold()
@@ -135,6 +134,12 @@ class LockStep:
                 return stop
             self.pacer.wait(self.sim.tick)
         return "completed", ""
+
+    def start(self) -> None:
+        """State 0 logged and its readings handed out: what :meth:`step` needs first (for
+        a caller that steps the loop itself, as tether_learn's environment does)."""
+        self._state_done()
+        self._hand_out()
 
     def step(self) -> Stop | None:
         """Tick k, whose readings are out already; a reason to stop, or None."""

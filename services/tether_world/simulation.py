@@ -156,6 +156,11 @@ class Simulation:
         """The current state's sensing pairs (i, j), i sees j, sorted by i then j."""
         return self._found.pairs
 
+    @property
+    def obstacle_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current state's (agent, obstacle) pairs within R_s, sorted by agent."""
+        return self._found.obstacles
+
     def _scan(self) -> None:
         """Who sees whom, and which obstacles, in the current state (once per state)."""
         positions = np.ascontiguousarray(self.pose[:, :2])
