@@ -51,7 +51,7 @@ _ENV: Any = None  # one environment per worker process
 
 
 def sizes() -> list[int]:
-    return [OBSERVATION.size, HIDDEN, ACTION.size]
+    return [OBSERVATION.size, *([HIDDEN] if HIDDEN else []), ACTION.size]
 
 
 def make_env(seconds: float | None, terminate: bool) -> Any:
@@ -62,7 +62,7 @@ def make_env(seconds: float | None, terminate: bool) -> Any:
         doc["time"]["duration"] = seconds
     return tether.envs.parallel_env(doc, observation=OBSERVATION, action=ACTION,
                                     starts="random",
-                                    terminate_on=("disconnected",) if terminate else ())
+                                    terminate_on=("edge_lost", "contact") if terminate else ())
 
 
 def episode(env: Any, act: Any, seed: int) -> tuple[float, Any]:
@@ -161,6 +161,7 @@ def evaluate(policies: dict[str, Any]) -> dict[str, Any]:
 
 
 def main() -> int:
+    global HIDDEN
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/learning"))
     parser.add_argument("--generations", type=int, default=40)
@@ -172,8 +173,10 @@ def main() -> int:
     parser.add_argument("--l2", type=float, default=0.005)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--hidden", type=int, default=HIDDEN, help="hidden units (0: linear)")
     parser.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
     args = parser.parse_args()
+    HIDDEN = args.hidden
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     theta = train(args, args.out / "training.csv")
