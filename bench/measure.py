@@ -229,7 +229,34 @@ def _kept_lists_ms(spec: dict[str, Any]) -> float:
     return spent / ticks * 1e3
 
 
-KINDS = {"run": tether_run, "bare": bare, "sensing": sensing}
+def env_rate(spec: dict[str, Any]) -> dict[str, Any]:
+    """Issue 23: steps/s of tether.envs.parallel_env over the whole scenario (reset not
+    counted), every agent given a random action of its space each step, or with
+    ``policy`` the actions of a NumPy MLP (43-32-2) on the observations."""
+    import numpy as np
+
+    import tether.envs as te
+
+    env = te.parallel_env(scenario_doc(spec), terminate_on=())
+    obs, _ = env.reset(seed=0)
+    ids = env.possible_agents
+    mlp = te.MLP.from_flat(np.random.default_rng(0).normal(0.0, 0.3, te.n_params(
+        [env.encoder.size, 32, 2])), [env.encoder.size, 32, 2])
+    space = env.action_space(ids[0])
+    space.seed(0)
+    random = np.stack([[space.sample() for _ in ids] for _ in range(env.sim.ticks)])
+    steps = 0
+    started = time.perf_counter()
+    while env.agents:
+        u = mlp.act(np.stack([obs[a] for a in ids])) if spec.get("policy") else random[steps]
+        obs, *_ = env.step(dict(zip(ids, u, strict=True)))
+        steps += 1
+    wall = time.perf_counter() - started
+    return {"rate": steps / wall, "agent_steps_per_s": steps * len(ids) / wall,
+            "ticks": steps, "agents": len(ids)}
+
+
+KINDS = {"run": tether_run, "bare": bare, "sensing": sensing, "env": env_rate}
 
 
 if __name__ == "__main__":

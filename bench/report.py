@@ -31,7 +31,8 @@ def markdown(results: dict[str, Any]) -> str:
     lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB, Linux "
              f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
              f"{results['when']}; `{results['command']}`.", ""]
-    lines += _targets(results) + _uf(results) + _messages(results) + _scale(results)
+    lines += _targets(results) + _uf(results) + _messages(results) + _learn(results)
+    lines += _scale(results)
     lines += _big(results)
     lines += _sensing(results)
     lines += _memory(results) + _equality(results)
@@ -129,6 +130,33 @@ def _messages(results: dict[str, Any]) -> list[str]:
         lines.append(f"| grid formation, {spec['n']} agents over {results['hosts']} hosts, "
                      f"per-host wire, recorder on | {_fmt(_rate(row))} | {_fmt(quiet)} "
                      f"| {_ratio(_rate(row), quiet)} | ≥ 0.7 |")
+    return [*lines, ""]
+
+
+def _learn(results: dict[str, Any]) -> list[str]:
+    """Issue 23: the PettingZoo environment's steps against the in-process run of the same
+    scenario in this same suite run (target 0.8)."""
+    rows = [r for r in results["rows"] if r["group"] == "learn"]
+    if not rows:
+        return []
+    lines = ["**PettingZoo environment** (issue 23: `tether.envs.parallel_env`, random actions "
+             "or a NumPy MLP policy, against `tether run --inprocess` of the same scenario in "
+             "this run):", "",
+             "| scenario | actions | env steps/s | agent-steps/s | in-process ticks/s | ratio "
+             "| target |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        spec = row["spec"]
+        if "n" in spec and spec.get("file") is None and spec["n"] > 20:
+            name = f"grid formation, {spec['n']} agents"
+            ref = _rate(_find(results, "scale", kind="run", mode="inprocess", task="formation",
+                              n=spec["n"]))
+        else:
+            name = "uf_formation, 20 agents"
+            ref = _rate(_find(results, "uf", kind="run", mode="inprocess"))
+        actions = "MLP policy" if spec.get("policy") else "random"
+        lines.append(f"| {name} | {actions} | {_fmt(_rate(row))} | "
+                     f"{_fmt(row.get('agent_steps_per_s'))} | {_fmt(ref)} | "
+                     f"{_ratio(_rate(row), ref)} | ≥ 0.8 |")
     return [*lines, ""]
 
 

@@ -14,6 +14,8 @@ Measures, on the machine it runs on, each figure in a fresh process:
   loop with the same processes and messages, with the recorder on; and the
   in-process runner up to 10,000 agents;
 * ``sensing``: the world's sensing time per tick against N, k-d tree and all pairs;
+* ``learn``: steps/s of the PettingZoo environment (tether.envs) over uf_formation and
+  the largest grid, against the in-process run of the same scenario;
 * memory (peak resident set) of every service, and whether the recorder's
   stays flat over a long run; start-up time until the first tick.
 
@@ -84,6 +86,9 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         ("uf", {"kind": "run", "mode": "inprocess", **uf}),
         # the same run, every agent sending a 64-byte message every tick (issue 21)
         ("messages", {"kind": "run", "mode": "distributed", **uf, "messages": 64}),
+        # the PettingZoo environment over the same scenario (issue 23), against in-process
+        ("learn", {"kind": "env", **uf}),
+        ("learn", {"kind": "env", **uf, "policy": True}),
     ]
     for n in sizes:
         per = max(1, -(-n // hosts))
@@ -107,6 +112,8 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         steps.append(("scale", {"kind": "run", "mode": "distributed", "task": "formation", "n": n,
                                 "duration": duration_for(n), "per_process": -(-n // hosts),
                                 "wire": "per-host"}))
+        steps.append(("learn", {"kind": "env", "task": "formation", "n": n,
+                                "duration": duration_for(n)}))
         steps.append(("messages", {"kind": "run", "mode": "distributed", "per_process":
                                    -(-n // hosts), "wire": "per-host", "recorder": True,
                                    "task": "formation", "n": n, "duration": duration_for(n),

@@ -44,7 +44,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "unicycle_rendezvous.yaml"
 OBSERVATION = tether.envs.Observation(neighbors=3, obstacles=0, frame="body")
 ACTION = tether.envs.Action(max_speed=1.0, max_turn_rate=2.0)
-HIDDEN = 16
+HIDDEN = 0  # a linear policy (one layer); --hidden N puts a tanh layer before it
 EVAL_SEEDS = range(1000, 1020)
 
 _ENV: Any = None  # one environment per worker process
@@ -164,12 +164,12 @@ def main() -> int:
     global HIDDEN
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/learning"))
-    parser.add_argument("--generations", type=int, default=40)
-    parser.add_argument("--population", type=int, default=16, help="antithetic pairs")
+    parser.add_argument("--generations", type=int, default=50)
+    parser.add_argument("--population", type=int, default=8, help="antithetic pairs")
     parser.add_argument("--episodes", type=int, default=2, help="episodes per candidate")
-    parser.add_argument("--train-seconds", type=float, default=30.0)
-    parser.add_argument("--sigma", type=float, default=0.1)
-    parser.add_argument("--lr", type=float, default=0.05)
+    parser.add_argument("--train-seconds", type=float, default=40.0)
+    parser.add_argument("--sigma", type=float, default=0.05)
+    parser.add_argument("--lr", type=float, default=0.02)
     parser.add_argument("--l2", type=float, default=0.005)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)

@@ -111,27 +111,32 @@ class Observation(BaseModel):
         out = np.zeros((n, self.size))
         c, s = np.cos(rows.heading), np.sin(rows.heading)
         r_s, lim = float(sensing_radius), self.clip
-        base = 0
-        if self.neighbors:
-            e, r, slot = nearest(rows.starts, rows.neighbor_rel, self.neighbors)
-            x, y = self._turned(rows.neighbor_rel[e], c[r], s[r])
-            col = slot * self.slot
-            out[r, col] = np.clip(x / r_s, -lim, lim)
-            out[r, col + 1] = np.clip(y / r_s, -lim, lim)
-            out[r, col + 2] = np.cos(rows.neighbor_heading[e])
-            out[r, col + 3] = np.sin(rows.neighbor_heading[e])
-            out[r, col + 4] = 1.0
-            if self.messages and rows.neighbor_messages is not None:
-                self._put_messages(out, rows.neighbor_messages, e, r, col + 5)
-            base = self.neighbors * self.slot
-        if self.obstacles:
-            e, r, slot = nearest(rows.obstacle_starts, rows.obstacle_rel, self.obstacles)
-            x, y = self._turned(rows.obstacle_rel[e], c[r], s[r])
-            col = base + 3 * slot
-            out[r, col] = np.clip(x / r_s, -lim, lim)
-            out[r, col + 1] = np.clip(y / r_s, -lim, lim)
-            out[r, col + 2] = 1.0
-            base += 3 * self.obstacles
+        k, m = self.neighbors, self.obstacles
+        if k:
+            entry, ok = nearest(rows.starts, rows.neighbor_rel, k)
+            block = np.zeros((n, k, self.slot))
+            if ok.any():
+                x, y = self._turned(rows.neighbor_rel[entry], c[:, None], s[:, None])
+                heading = rows.neighbor_heading[entry]
+                block[..., 0] = np.where(ok, np.clip(x / r_s, -lim, lim), 0.0)
+                block[..., 1] = np.where(ok, np.clip(y / r_s, -lim, lim), 0.0)
+                block[..., 2] = np.where(ok, np.cos(heading), 0.0)
+                block[..., 3] = np.where(ok, np.sin(heading), 0.0)
+                block[..., 4] = ok
+                if self.messages and rows.neighbor_messages is not None:
+                    self._put_messages(block, rows.neighbor_messages, entry, ok)
+            out[:, : k * self.slot] = block.reshape(n, -1)
+        base = k * self.slot
+        if m:
+            entry, ok = nearest(rows.obstacle_starts, rows.obstacle_rel, m)
+            block = np.zeros((n, m, 3))
+            if ok.any():
+                x, y = self._turned(rows.obstacle_rel[entry], c[:, None], s[:, None])
+                block[..., 0] = np.where(ok, np.clip(x / r_s, -lim, lim), 0.0)
+                block[..., 1] = np.where(ok, np.clip(y / r_s, -lim, lim), 0.0)
+                block[..., 2] = ok
+            out[:, base : base + 3 * m] = block.reshape(n, -1)
+            base += 3 * m
         x, y = self._turned(rows.boundary, c, s)
         out[:, base] = np.clip(x / r_s, -lim, lim)
         out[:, base + 1] = np.clip(y / r_s, -lim, lim)
@@ -147,21 +152,21 @@ class Observation(BaseModel):
 
     def _turned(self, v: np.ndarray, c: np.ndarray,
                 s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Vectors (E, 2) in the frame asked for; ``c, s``: cos and sin of each one's
-        agent's heading."""
-        x, y = v[:, 0], v[:, 1]
+        """Vectors (..., 2) in the frame asked for; ``c, s``: cos and sin of each one's
+        agent's heading (broadcast against them)."""
+        x, y = v[..., 0], v[..., 1]
         if self.frame == "world":
             return x, y
         return c * x + s * y, c * y - s * x
 
-    def _put_messages(self, out: np.ndarray, messages: Sequence[Any], e: np.ndarray,
-                      r: np.ndarray, col: np.ndarray) -> None:
+    def _put_messages(self, block: np.ndarray, messages: Sequence[Any], entry: np.ndarray,
+                      ok: np.ndarray) -> None:
         m, lim = self.messages, self.clip
-        for entry, row, at in zip(e.tolist(), r.tolist(), col.tolist(), strict=True):
-            numbers = message_numbers(messages[entry], m)
+        for row, j in zip(*np.nonzero(ok), strict=True):
+            numbers = message_numbers(messages[int(entry[row, j])], m)
             if numbers is not None:
-                out[row, at : at + m] = np.clip(numbers, -lim, lim)
-                out[row, at + m] = 1.0
+                block[row, j, 5 : 5 + m] = np.clip(numbers, -lim, lim)
+                block[row, j, 5 + m] = 1.0
 
 
 def message_numbers(value: Any, m: int) -> list[float] | None:
@@ -177,18 +182,24 @@ def message_numbers(value: Any, m: int) -> list[float] | None:
     return numbers + [0.0] * (m - len(numbers))
 
 
-def nearest(starts: np.ndarray, rel: np.ndarray,
-            k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The k nearest entries of each row: (entry, row, rank), nearest first, ties in entry
-    order (a stable sort of each row's own entries by squared distance)."""
+def nearest(starts: np.ndarray, rel: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The k nearest entries of each of n rows, nearest first, ties in entry order: (n, k)
+    entry indices (0 where there is none) and whether there is one. Each row's squared
+    distances are sorted on their own (a stable sort of one row of a padded matrix), so a
+    row sorts the same alone and in any batch."""
     counts = np.diff(starts)
-    row = np.repeat(np.arange(len(counts)), counts)
-    d2 = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
-    order = np.lexsort((d2, row))
-    ranked = row[order]
-    rank = np.arange(len(order)) - starts[ranked]
-    keep = rank < k
-    return order[keep], ranked[keep], rank[keep]
+    n = len(counts)
+    ok = np.arange(k)[None, :] < counts[:, None]
+    if not len(rel):
+        return np.zeros((n, k), dtype=np.intp), ok
+    row = np.repeat(np.arange(n), counts)
+    d2 = np.full((n, int(counts.max())), np.inf)
+    d2[row, np.arange(len(row)) - starts[row]] = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
+    order = np.argsort(d2, axis=1, kind="stable")[:, :k]
+    entry = np.zeros((n, k), dtype=np.intp)
+    entry[:, : order.shape[1]] = starts[:-1, None] + order
+    entry[~ok] = 0
+    return entry, ok
 
 
 @dataclass(frozen=True)

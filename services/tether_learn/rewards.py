@@ -81,6 +81,7 @@ class State:
     edges: np.ndarray  # (W, 2): the watched edges (desired, or initial proximity edges)
     edges_up: np.ndarray  # (W,) bool: within the sensing radius
     contact: np.ndarray  # (N,) bool
+    edge_error: np.ndarray  # (N,): a formation's E_i (zeros for other tasks)
 
 
 UserReward = Callable[[State, State, str], float]
@@ -104,18 +105,23 @@ class Rewarder:
         return State(tick=sim.tick, t=sim.t, agent_ids=sim.agent_ids, pose=sim.pose,
                      pairs=sim.pairs, connected=bool(sim.series.rows["connected"][-1]),
                      edges=sim.watched, edges_up=sim.edge_up.copy(),
-                     contact=self._contact())
+                     contact=self._contact(), edge_error=self._edge_errors(sim.pose))
 
     def _contact(self) -> np.ndarray:
         sim, d = self.sim, self.distance
         pos = sim.pose[:, :2]
         out = sim.sensor.workspace_radius - norms(pos) <= d
-        if self.kind != "rendezvous":
+        rows = sim.series.rows  # the state's nearest distances, measured already
+        pairs = rows["min_pair_distance"][-1] <= d
+        if self.kind != "rendezvous" and pairs:
             pi, pj = sim.pairs
+            upper = pi < pj  # (the pairs come both ways)
+            pi, pj = pi[upper], pj[upper]
             close = norms(pos[pj] - pos[pi]) <= d
             out[pi[close]] = True
+            out[pj[close]] = True
         agent, k = sim.obstacle_pairs
-        if len(agent):
+        if len(agent) and rows["min_obstacle_distance"][-1] <= d:
             close = norms(sim.sensor.obstacles[k] - pos[agent]) <= d
             out[agent[close]] = True
         return out
@@ -130,7 +136,7 @@ class Rewarder:
             return np.zeros(n)
         w = self.weights
         if self.kind == "formation":
-            out = w.progress * (self._edge_errors(prev.pose) - self._edge_errors(now.pose))
+            out = w.progress * (prev.edge_error - now.edge_error)
         else:
             out = np.where(self.informed, w.progress * self._goal_progress(prev, now),
                            w.neighbors * _neighbour_progress(prev, now))
@@ -149,6 +155,8 @@ class Rewarder:
 
     def _edge_errors(self, pose: np.ndarray) -> np.ndarray:
         task = self.sim.task_error
+        if self.kind != "formation":
+            return np.zeros(len(pose))
         e = pose[task.edges[:, 0], :2] - pose[task.edges[:, 1], :2] - task.offsets
         e2 = (e * e).sum(axis=1)
         n = len(pose)
