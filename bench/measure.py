@@ -231,25 +231,37 @@ def _kept_lists_ms(spec: dict[str, Any]) -> float:
 
 def env_rate(spec: dict[str, Any]) -> dict[str, Any]:
     """Issue 23: steps/s of tether.envs.parallel_env over the whole scenario (reset not
-    counted), every agent given a random action of its space each step, or with
-    ``policy`` the actions of a NumPy MLP (43-32-2) on the observations."""
+    counted). ``actions: law`` (the default): every step's actions are the controls of the
+    in-process run of the same scenario, so the world does the same work as in that run
+    and the difference is the environment's own (observations, rewards, the dicts); with
+    ``policy`` a NumPy MLP (43-32-2) also runs on the observations each step (its output
+    not applied); ``actions: random``: a random action of its space for every agent, a
+    trajectory on which every agent moves every tick."""
     import numpy as np
 
     import tether.envs as te
+    from tether_orchestrator.inprocess import run_inprocess
+    from tether_schemas.loading import parse_scenario
 
-    env = te.parallel_env(scenario_doc(spec), terminate_on=())
-    obs, _ = env.reset(seed=0)
+    doc = scenario_doc(spec)
+    env = te.parallel_env(doc, terminate_on=())
+    obs, _ = env.reset()
     ids = env.possible_agents
-    mlp = te.MLP.from_flat(np.random.default_rng(0).normal(0.0, 0.3, te.n_params(
-        [env.encoder.size, 32, 2])), [env.encoder.size, 32, 2])
-    space = env.action_space(ids[0])
-    space.seed(0)
-    random = np.stack([[space.sample() for _ in ids] for _ in range(env.sim.ticks)])
+    sizes = [env.encoder.size, 32, 2]
+    mlp = te.MLP.from_flat(np.random.default_rng(0).normal(0.0, 0.3, te.n_params(sizes)),
+                           sizes)
+    if spec.get("actions", "law") == "random":
+        space = env.action_space(ids[0])
+        space.seed(0)
+        actions = np.stack([[space.sample() for _ in ids] for _ in range(env.sim.ticks)])
+    else:
+        actions = run_inprocess(parse_scenario(doc))[0].trajectory()["control"]
     steps = 0
     started = time.perf_counter()
     while env.agents:
-        u = mlp.act(np.stack([obs[a] for a in ids])) if spec.get("policy") else random[steps]
-        obs, *_ = env.step(dict(zip(ids, u, strict=True)))
+        if spec.get("policy"):
+            mlp.act(np.stack([obs[a] for a in ids]))
+        obs, *_ = env.step(dict(zip(ids, actions[steps], strict=True)))
         steps += 1
     wall = time.perf_counter() - started
     return {"rate": steps / wall, "agent_steps_per_s": steps * len(ids) / wall,

@@ -139,9 +139,11 @@ def _learn(results: dict[str, Any]) -> list[str]:
     rows = [r for r in results["rows"] if r["group"] == "learn"]
     if not rows:
         return []
-    lines = ["**PettingZoo environment** (issue 23: `tether.envs.parallel_env`, random actions "
-             "or a NumPy MLP policy, against `tether run --inprocess` of the same scenario in "
-             "this run):", "",
+    lines = ["**PettingZoo environment** (issue 23: `tether.envs.parallel_env` stepped with "
+             "the in-process run's own controls (the same trajectory; with an MLP policy "
+             "evaluated on the observations too), or with random actions (every agent moves "
+             "every tick), against `tether run --inprocess` of the same scenario in this "
+             "run):", "",
              "| scenario | actions | env steps/s | agent-steps/s | in-process ticks/s | ratio "
              "| target |", "|---|---|---|---|---|---|---|"]
     for row in rows:
@@ -153,7 +155,8 @@ def _learn(results: dict[str, Any]) -> list[str]:
         else:
             name = "uf_formation, 20 agents"
             ref = _rate(_find(results, "uf", kind="run", mode="inprocess"))
-        actions = "MLP policy" if spec.get("policy") else "random"
+        actions = ("random" if spec.get("actions") == "random" else
+                   "the run's controls" + (" + MLP policy" if spec.get("policy") else ""))
         lines.append(f"| {name} | {actions} | {_fmt(_rate(row))} | "
                      f"{_fmt(row.get('agent_steps_per_s'))} | {_fmt(ref)} | "
                      f"{_ratio(_rate(row), ref)} | ≥ 0.8 |")

@@ -89,6 +89,7 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         # the PettingZoo environment over the same scenario (issue 23), against in-process
         ("learn", {"kind": "env", **uf}),
         ("learn", {"kind": "env", **uf, "policy": True}),
+        ("learn", {"kind": "env", **uf, "actions": "random"}),
     ]
     for n in sizes:
         per = max(1, -(-n // hosts))
@@ -112,8 +113,9 @@ def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step
         steps.append(("scale", {"kind": "run", "mode": "distributed", "task": "formation", "n": n,
                                 "duration": duration_for(n), "per_process": -(-n // hosts),
                                 "wire": "per-host"}))
-        steps.append(("learn", {"kind": "env", "task": "formation", "n": n,
-                                "duration": duration_for(n)}))
+        for extra in ({}, {"policy": True}, {"actions": "random"}):
+            steps.append(("learn", {"kind": "env", "task": "formation", "n": n,
+                                    "duration": duration_for(n), **extra}))
         steps.append(("messages", {"kind": "run", "mode": "distributed", "per_process":
                                    -(-n // hosts), "wire": "per-host", "recorder": True,
                                    "task": "formation", "n": n, "duration": duration_for(n),

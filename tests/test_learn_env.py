@@ -122,7 +122,7 @@ def test_a_nan_action_is_a_dropped_command(tmp_path: Path) -> None:
 def test_rewards_and_terminations_of_a_formation() -> None:
     doc = short("uf_formation", 2.0)
     env = te.parallel_env(doc)
-    obs, _ = env.reset()
+    env.reset()
     sim = env.sim
     task = sim.task_error
     # every agent one step toward where the formation law would take it: a smaller error

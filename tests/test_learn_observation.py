@@ -64,6 +64,13 @@ def test_ties_go_in_agent_order_and_lengths_are_clipped() -> None:
     assert (values["position.x"], values["position.y"], values["informed"]) == (1.5, -1.5, 1.0)
     low, high = spec.bounds()
     assert np.all(row >= low) and np.all(row <= high)
+    # forty neighbours, twenty of them at exactly the nearest distance: the first six of
+    # those, in agent order (an unstable sort would take others)
+    ring = [[2.0, 0.0], [0.0, 1.0], [-2.0, 0.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0]] * 7
+    wide = te.Observation(neighbors=6, obstacles=0)
+    got = wide.encode(reading(ring[:40]), 1.0)[0]
+    nearest = [p for p in ring[:40] if abs(p[0]) + abs(p[1]) == 1.0][:6]
+    assert got[: 6 * 5].reshape(6, 5)[:, :2].tolist() == nearest
 
 
 def test_the_body_frame_turns_every_vector_by_the_heading() -> None:
@@ -157,7 +164,7 @@ def test_bad_policy_files_say_what_is_wrong(tmp_path: Path) -> None:
                                            (np.zeros((4, 2)), np.zeros(2))])
     with pytest.raises(InputError, match="NaN"):
         te.save_mlp(tmp_path / "nan.npz", [(np.full((2, 2), np.nan), np.zeros(2))])
-    with pytest.raises(InputError, match="is a .npz"):
+    with pytest.raises(InputError, match=r"is a \.npz"):
         te.load_policy(tmp_path / "p.pt")
 
 

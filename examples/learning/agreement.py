@@ -5,8 +5,9 @@ per observation, and in closed loop over whole episodes of the paper's rendezvou
 
 Exports the MLP with tether.envs.save_onnx as float64 and float32 (needs the onnx
 package), runs each through onnxruntime (CPU, one thread) and prints the largest
-difference of the actions on 10,000 observations met in episodes, and of the poses over
-five 100-s episodes with every robot on the ONNX model against the NumPy one.
+difference of the actions on 10,000 observations met in episodes, and of the positions
+and headings (wrapped) over five 100-s episodes with every robot on the ONNX model
+against the NumPy one.
 """
 
 from __future__ import annotations
@@ -49,11 +50,14 @@ def main(path: str) -> int:
             onnx = tether.envs.load_policy(tether.envs.save_onnx(
                 Path(tmp) / f"p-{dtype.__name__}.onnx", mlp.layers, dtype=dtype))
             rows = np.abs(onnx.act(x) - mlp.act(x)).max()
-            poses = max(np.abs(rollout(env, onnx.act, seed)[0] - pose).max()
-                        for seed, (pose, _) in zip(range(2000, 2005), reference, strict=True))
+            got = [rollout(env, onnx.act, seed)[0] for seed in range(2000, 2005)]
+            where = max(np.abs(g[..., :2] - p[..., :2]).max()
+                        for g, (p, _) in zip(got, reference, strict=True))
+            turn = max(np.abs(np.angle(np.exp(1j * (g[..., 2] - p[..., 2])))).max()
+                       for g, (p, _) in zip(got, reference, strict=True))
             print(f"ONNX {dtype.__name__}: actions differ by at most {rows:.2g} on "
-                  f"{len(x)} observations; poses by at most {poses:.2g} m over 5 episodes "
-                  f"of {env.sim.ticks} ticks")
+                  f"{len(x)} observations; over 5 episodes of {env.sim.ticks} ticks, "
+                  f"positions by at most {where:.2g} m and headings by {turn:.2g} rad")
     return 0
 
 

@@ -26,6 +26,7 @@ and OUT/evaluation.json (held-out returns of the learned, random and zero polici
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import multiprocessing
 import os
@@ -36,9 +37,9 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # parallel over workers, not inside NumPy
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-import tether.envs  # noqa: E402
+import tether.envs
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "unicycle_rendezvous.yaml"
@@ -111,7 +112,7 @@ def train(args: argparse.Namespace, log: Path) -> np.ndarray:
     shape = sizes()
     # Hidden layers at random, the output layer at zero: training starts from the policy
     # that stands still, which breaks no edge (a random one loses them at once).
-    layers = list(zip(shape[:-1], shape[1:], strict=True))
+    layers = list(itertools.pairwise(shape))
     theta = np.concatenate([part for k, (i, o) in enumerate(layers) for part in (
         rng.normal(0.0, 1.0 / np.sqrt(i), i * o) * (k < len(layers) - 1), np.zeros(o))])
     adam = Adam(theta.size, args.lr)
