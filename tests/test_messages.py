@@ -233,3 +233,19 @@ def test_replay_feeds_the_recorded_messages(tmp_path: Path) -> None:
     assert same.returncode == 0 and same.stdout.count("compared, identical") == 2, same.stdout
     other = tether_cli("replay", str(out), "--agent", "u3", "--params", '{"size": 3}')
     assert other.returncode == 1 and "message {" in other.stdout, other.stdout
+
+
+def test_network_parameters_are_campaign_grid_paths() -> None:
+    from tether_campaign.grid import cells, check_cells
+
+    doc = chatty(1.0)
+    grid = {"network.comm_radius": [1.0, 3.0], "network.max_message_bytes": [64, 128],
+            "faults[0].probability": [0.0, 0.5]}
+    doc["faults"] = [{"kind": "drop_messages", "channel": "neighbour", "probability": 0.1,
+                      "from": 0.0, "to": 1.0}]
+    all_cells = cells(grid)
+    docs, problems = check_cells(doc, all_cells, 0, "c.yaml")
+    assert not problems and len(docs) == 8
+    assert {d["network"]["comm_radius"] for d in docs} == {1.0, 3.0}
+    bad, problems = check_cells(doc, cells({"network.comm_radius": [-1.0]}), 0, "c.yaml")
+    assert problems and "network.comm_radius" in problems[0]
