@@ -247,5 +247,5 @@ def test_network_parameters_are_campaign_grid_paths() -> None:
     docs, problems = check_cells(doc, all_cells, 0, "c.yaml")
     assert not problems and len(docs) == 8
     assert {d["network"]["comm_radius"] for d in docs} == {1.0, 3.0}
-    bad, problems = check_cells(doc, cells({"network.comm_radius": [-1.0]}), 0, "c.yaml")
+    _, problems = check_cells(doc, cells({"network.comm_radius": [-1.0]}), 0, "c.yaml")
     assert problems and "network.comm_radius" in problems[0]
