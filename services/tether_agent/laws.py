@@ -48,7 +48,7 @@ class _PaperLaw(Controller[P]):
     @classmethod
     def step_batch(cls, controllers: Sequence[Self],
                    batch: Batch) -> list[Command] | tuple[np.ndarray, np.ndarray]:
-        plain = batch_data(batch).readings(batch.agent_ids)
+        plain = batch_data(batch).readings(batch.agent_ids, messages=False)  # (reads none)
         out = []
         for c, r in zip(controllers, plain, strict=True):
             answer = c.law.step(r)

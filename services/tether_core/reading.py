@@ -125,8 +125,9 @@ class BatchReading:
         return out.with_messages(_starts(np.diff(ms)[keep]), self.message_sender[g],
                                  [self.message_payloads[x] for x in g.tolist()])
 
-    def readings(self, agent_ids: Sequence[str]) -> list[SensorReading]:
-        """One :class:`SensorReading` per agent (``agent_ids``: the scenario's ids)."""
+    def readings(self, agent_ids: Sequence[str], messages: bool = True) -> list[SensorReading]:
+        """One :class:`SensorReading` per agent (``agent_ids``: the scenario's ids);
+        without their neighbour messages if ``messages`` is False (a law that reads none)."""
         ids = [agent_ids[j] for j in self.neighbor.tolist()]
         rel, heading = self.neighbor_rel.tolist(), self.neighbor_heading.tolist()
         obstacles = self.obstacle_rel.tolist()
@@ -141,7 +142,7 @@ class BatchReading:
                 neighbor_rel=rel[lo:hi], neighbor_heading=heading[lo:hi],
                 obstacle_rel=obstacles[olo:ohi], boundary=boundary[r], heading=own[r],
                 position=where[r] if informed[r] else None,
-                messages=self.messages_of(r, agent_ids)))
+                messages=self.messages_of(r, agent_ids) if messages else {}))
         return out
 
 

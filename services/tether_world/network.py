@@ -76,7 +76,8 @@ class Router:
             SensorModel(sensor.agent_ids, sensor.workspace_radius, comm_radius,
                         np.zeros((0, 2)), sensor.informed))
         self._loss = np.random.default_rng([seed, _MESSAGE_STREAM])
-        self._sent: dict[int, dict[int, bytes]] = {}  # tick -> sender -> packed, until due
+        # tick -> packed message by sender index (None: no message), until no longer due
+        self._sent: dict[int, np.ndarray] = {}
         self._pending: dict[int, list[_Pending]] = {}  # delivery tick -> links
         self.sent = self.delivered = 0
         self.dropped: Counter[str] = Counter()
@@ -111,7 +112,9 @@ class Router:
             keep = np.ones(len(recipient), dtype=bool)
             keep[lost] = False
             recipient, sender = recipient[keep], sender[keep]
-        self._sent[tick] = sent
+        pool = np.full(self.n, None, dtype=object)
+        pool[list(sent)] = list(sent.values())
+        self._sent[tick] = pool
         late = np.zeros(self.n, dtype=np.intp)
         for who, ticks in faults.message_delay.items():
             late[who] = ticks
@@ -142,8 +145,12 @@ class Router:
             self._count("no_reading", int((newest & ~reading).sum()))
         keep = newest & reading
         recipient, sender, sent_at = recipient[keep], sender[keep], sent_at[keep]
-        payloads = tuple(self._sent[k][s] for k, s in zip(sent_at.tolist(), sender.tolist(),
-                                                           strict=True))
+        ticks = np.unique(sent_at)
+        if len(ticks) == 1:  # the usual case: every message of one tick, indexed at once
+            payloads = tuple(self._sent[int(ticks[0])][sender])
+        else:
+            payloads = tuple(self._sent[k][s] for k, s in zip(sent_at.tolist(),
+                                                              sender.tolist(), strict=True))
         self._forget(tick)
         self.delivered += len(payloads)
         self._tick_counts[1] = len(payloads)
