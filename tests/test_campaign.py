@@ -97,6 +97,15 @@ def test_wilson_interval() -> None:
     assert low == 0.0 and 0.16 < high < 0.17
 
 
+def test_wilson_is_exactly_0_and_1_at_the_ends() -> None:
+    # A formula by hand gave 2.8e-17 for 0 of 6: a negative error bar, and matplotlib
+    # refused to draw it after every run of the campaign had run.
+    for n in range(1, 101):
+        assert wilson(0, n)[0] == 0.0 and wilson(n, n)[1] == 1.0, n
+    assert wilson(0, 6)[0] == 0.0 and wilson(6, 6)[1] == 1.0
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
 def test_a_bad_grid_value_exits_2_naming_the_cell_and_nothing_runs(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     file = write_campaign(tmp_path, grid={"task.gain": [1.0, -1.0], "time.dt": [0.1]})

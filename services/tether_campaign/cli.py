@@ -43,7 +43,9 @@ campaign file (YAML):
     time.dt: [0.05, 0.1, 0.2]
 
 exit codes: 0 every run ran (some may have failed: see status/error), 2 bad input,
-1 other failures, 130 interrupted (rerun the same command to finish)"""
+1 other failures (a figure that could not be drawn among them: named on one line; the
+table and summary.md are written all the same), 130 interrupted (rerun the same
+command to finish)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -107,10 +109,22 @@ def _report(path: Path, args: argparse.Namespace, err: Console) -> int:
     except (TetherError, OSError, ValueError) as e:
         err.print(str(e), markup=False)
         return EXIT_BAD_INPUT
-    for f in write_report(path, rows, manifest, figures=not args.no_figures):
+    report = write_report(path, rows, manifest, figures=not args.no_figures)
+    for f in report.written:
         if not args.quiet:
             err.print(f"wrote {f}", markup=False)
-    return EXIT_OK
+    return _figure_failures(report.failed, path, err)
+
+
+def _figure_failures(failed: list[str], path: Path, err: Console) -> int:
+    """One line per figure that could not be drawn (even with -q); EXIT_FAILURE if any."""
+    for line in failed:
+        err.print(line, markup=False)
+    if not failed:
+        return EXIT_OK
+    err.print(f"the table and summary.md are complete; `tether campaign report {path}` "
+              "draws the figures again", markup=False)
+    return EXIT_FAILURE
 
 
 def _campaign(file: Path, args: argparse.Namespace, err: Console) -> int:
@@ -163,12 +177,13 @@ def _campaign(file: Path, args: argparse.Namespace, err: Console) -> int:
     from .store import read_table
 
     rows, _ = read_table(out)
-    write_report(out, rows, manifest, figures=not args.no_figures)
+    report = write_report(out, rows, manifest, figures=not args.no_figures)
     ok = sum(bool(r["success"]) for r in rows)
     bad = sum(r["status"] in ("error", "lost") for r in rows)
     say(f"{len(rows)}/{total} runs in {table}: {ok} succeeded, {bad} failed to run; "
         f"summary: {out / 'summary.md'}")
-    return status
+    drawn = _figure_failures(report.failed, out, err)
+    return status if status != EXIT_OK else drawn
 
 
 def _run(name: str, todo: list[Any], docs: list[dict[str, Any]], store: Any,
