@@ -126,6 +126,11 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}{where}"
 
 
+def _document(doc: dict[str, Any]) -> dict[str, Any]:
+    """A cell's document, as the result of a task (see ``execute``)."""
+    return doc
+
+
 def execute(client: Client, name: str, specs: list[RunSpec],
             docs: dict[int, dict[str, Any]]) -> Generator[dict[str, Any], None, None]:
     """Submit every run in ``specs`` and yield its row as it completes (any order).
@@ -133,12 +138,13 @@ def execute(client: Client, name: str, specs: list[RunSpec],
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]  # keys unique on a shared cluster
-    # One copy of each cell's document on the cluster (a list: scatter takes a dict's keys
-    # as data keys).
-    cell_ids = list(docs)
-    scattered = dict(zip(cell_ids, client.scatter([docs[c] for c in cell_ids], hash=False),
-                         strict=True))
-    futures = [client.submit(run_one, spec, scattered[spec.cell], pure=False,
+    # One copy of each cell's document on the cluster, as a task's result rather than
+    # scattered data: a scattered value that dies with its worker can never be made again,
+    # and every run needing it would be lost; a task's result is recomputed, and the runs
+    # of a dead worker are rescheduled as the README says.
+    cell_docs = {c: client.submit(_document, doc, pure=False, key=f"tether-{name}-{token}-d{c}")
+                 for c, doc in docs.items()}
+    futures = [client.submit(run_one, spec, cell_docs[spec.cell], pure=False,
                              key=f"tether-{name}-{token}-c{spec.cell}-s{spec.seed}")
                for spec in specs]
     by_key = dict(zip((f.key for f in futures), specs, strict=True))
@@ -150,7 +156,8 @@ def execute(client: Client, name: str, specs: list[RunSpec],
             else:  # Dask gave up on it (KilledWorker, ...) or it was cancelled
                 try:
                     exc = fut.exception()
-                    what = f"{type(exc).__name__}: {exc}"
+                    what = (f"{type(exc).__name__}: {exc}" if exc is not None else
+                            f"Dask gave the run up ({fut.status}) without an error")
                 except Exception as e:
                     what = f"{type(e).__name__}: {e}"
                 row = {"cell": spec.cell, "seed": spec.seed, "metrics": {}, "success": False,
@@ -159,3 +166,4 @@ def execute(client: Client, name: str, specs: list[RunSpec],
             yield row
     finally:
         client.cancel([f for f in futures if not f.done()])
+        client.cancel(list(cell_docs.values()))
