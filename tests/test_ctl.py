@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +18,10 @@ import yaml
 from proctools import wait_until
 from runkit import ROOT, assert_made_as_asked, assert_same_trajectory, tether
 from scenkit import paper
-from test_router import Router, router  # noqa: F401 (the fixture)
+from test_router import Router, client, router  # noqa: F401 (the fixture)
 from test_security import ACL_TRACE
+from tether_bus import keys
+from tether_bus.config import open_session
 
 pytestmark = [pytest.mark.e2e, pytest.mark.usefixtures("no_orphans")]
 
@@ -45,7 +48,9 @@ def status(endpoint: str, run: str) -> tuple[str, int]:
 
 def test_pause_step_rate_and_resume_keep_the_trajectory(tmp_path: Path,
                                                         router: Router) -> None:  # noqa: F811
-    doc = paper("uf_formation", 8.0, realtime=1.0)  # 80 ticks, 8 s at real time
+    # 300 ticks at real time: still running when a `tether ctl` started on a loaded machine
+    # (seconds of interpreter start-up) comes; after `rate 0` the rest goes flat out.
+    doc = paper("uf_formation", 30.0, realtime=1.0)
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump(doc))
     out = tmp_path / "run"
@@ -83,6 +88,50 @@ def test_pause_step_rate_and_resume_keep_the_trajectory(tmp_path: Path,
     assert_same_trajectory(out, doc)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["missed_deadlines"] == 0 and metrics["status"] == "completed"
+
+
+def ticks_per_s(arrivals: list[float]) -> float:
+    """The tick rate of a run from the wall times its states arrived at."""
+    assert len(arrivals) >= 8, f"only {len(arrivals)} states to measure a rate from"
+    return (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
+
+
+@pytest.mark.slow
+def test_rate_changes_the_measured_tick_rate_by_its_factor(tmp_path: Path,
+                                                           router: Router) -> None:  # noqa: F811
+    # Real time at dt 0.1 is 10 ticks/s; `rate 0.5` should make it 5. Slow rates: a loaded
+    # machine keeps up with them, so the pacer alone sets the rate measured.
+    doc = paper("unicycle_rendezvous", 60.0, agents=4, realtime=1.0)
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    run_id = f"rate-{uuid.uuid4().hex[:8]}"
+    arrivals: list[float] = []  # appended on zenoh's thread, one per state published
+    with open_session(client(router.endpoint)) as session, session.declare_subscriber(
+            keys.state(run_id), lambda _: arrivals.append(time.monotonic())):
+        run = subprocess.Popen([sys.executable, "-m", "tether_cli.main", "run", str(path),
+                                "--out", str(tmp_path / "run"), "--run", run_id, "-q",
+                                "--no-recorder", "-e", router.endpoint], cwd=ROOT,
+                               stderr=subprocess.PIPE, text=True)
+        try:
+            wait_until(lambda: len(arrivals) >= 25 or run.poll() is not None, 60,
+                       "25 states of the run")
+            before = ticks_per_s(arrivals[3:])  # the first few: agents still joining
+            rated = ctl(router.endpoint, run_id, "rate", "0.5")
+            assert rated.returncode == 0 and "rate 0.5" in rated.stdout, rated
+            # The tick under way when the answer came is paced at the old rate: skip it.
+            since = time.monotonic() + 0.25
+            wait_until(lambda: sum(t > since for t in arrivals) >= 11 or run.poll() is not None,
+                       30, "11 states at the new rate")
+            after = ticks_per_s([t for t in arrivals if t > since])
+            assert ctl(router.endpoint, run_id, "stop", "measured").returncode == 0
+            assert run.wait(timeout=60) == 1, run.stderr.read() if run.stderr else ""
+        finally:
+            if run.poll() is None:
+                run.kill()
+                run.wait()
+    assert 7.5 < before < 12.5, f"{before:.2f} ticks/s at real time (10 expected)"
+    assert 0.375 < after / before < 0.625, (
+        f"rate 0.5 took {before:.2f} ticks/s to {after:.2f} ({after / before:.2f}x)")
 
 
 def test_ctl_of_a_run_that_does_not_exist_fails_within_its_timeout(
