@@ -4,11 +4,15 @@ tell a CI run from a person's."""
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
+
+import pytest
 
 # Every process a test suite starts inherits this marker (conftest.py sets it), so the
 # orphan checks see only their own suite's processes, never a concurrent suite's.
@@ -21,6 +25,19 @@ def in_ci() -> bool:
     Under CI a capability a test needs (network namespaces, chromium) must be there: a
     test fails without it instead of skipping."""
     return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def require_module(name: str) -> ModuleType:
+    """``name`` imported, for a test module that needs it: where it is missing the module's
+    tests are skipped with the reason, except under CI, where every dependency of the suite
+    is installed (deploy/install.sh dev) and a missing one fails the collection."""
+    try:
+        return importlib.import_module(name)
+    except ImportError as e:
+        reason = f"{name} cannot be imported ({e}); bash deploy/install.sh dev installs it"
+        if in_ci():
+            pytest.fail(f"CI must have {name}: {reason}", pytrace=False)
+        pytest.skip(reason, allow_module_level=True)
 
 
 def tether_processes() -> dict[int, str]:

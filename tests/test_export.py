@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
@@ -14,14 +17,16 @@ import numpy as np
 import pytest
 import yaml
 
-from runkit import tether
+from proctools import require_module
+from runkit import ROOT, tether
 from scenkit import paper
 from tether_core.sensing import close_pairs_with_distance
 from tether_recorder.scene import AGENT, BROKEN, ESCAPE, FORMATION, INFORMED, LINK, SENSING
 
-pd = pytest.importorskip("pandas")
-jsonschema = pytest.importorskip("jsonschema")
-mcap_reader = pytest.importorskip("mcap.reader")
+# Skipped without them on a laptop; a failure under CI (proctools.require_module).
+pd = require_module("pandas")
+jsonschema = require_module("jsonschema")
+mcap_reader = require_module("mcap.reader")
 
 DURATION = 2.0  # 21 ticks at dt 0.1
 
@@ -258,3 +263,33 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
         assert json.loads(attachment.data) == scenario
         (meta,) = list(reader.iter_metadata())
         assert meta.name == "tether" and json.loads(meta.metadata["agent_ids"]) == ids
+
+
+# -- a missing dependency -------------------------------------------------------------
+
+
+def test_require_module_skips_without_ci_and_fails_under_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CI", "")
+    with pytest.raises(pytest.skip.Exception, match="tether_no_such_module cannot be imported"):
+        require_module("tether_no_such_module")
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI must have tether_no_such_module"):
+        require_module("tether_no_such_module")
+
+
+@pytest.mark.slow
+def test_under_ci_this_module_fails_to_collect_without_a_dependency(tmp_path: Path) -> None:
+    shadow = tmp_path / "jsonschema"  # first on the path: jsonschema is not installed
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text(
+        'raise ModuleNotFoundError("hidden by the test", name="jsonschema")\n')
+    path = os.pathsep.join(p for p in (str(tmp_path), os.environ.get("PYTHONPATH")) if p)
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "tests/test_export.py", "--collect-only", "-q",
+         "-p", "no:cacheprovider"], cwd=ROOT,
+        env=os.environ | {"CI": "true", "PYTHONPATH": path},
+        capture_output=True, text=True, timeout=300)
+    assert done.returncode == pytest.ExitCode.INTERRUPTED, done.stdout  # a collection error
+    assert "CI must have jsonschema: jsonschema cannot be imported (hidden by the test)" \
+        in done.stdout and "skipped" not in done.stdout
