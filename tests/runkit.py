@@ -94,8 +94,10 @@ def assert_made_as_asked(run_dir: Path, doc: dict[str, Any], *flags: str,
 
 
 def assert_same_trajectory(run_dir: Path, doc: dict[str, Any]) -> None:
-    """The run's trajectory.npz equals the in-process run of ``doc``, bit for bit."""
-    reference = run_inprocess(parse_scenario(doc))[0].trajectory()
+    """The run's trajectory.npz equals the in-process run of ``doc``, bit for bit. The
+    reference goes unpaced: pacing changes when ticks happen, never what they compute."""
+    unpaced = {**doc, "time": {**doc["time"], "realtime": 0}} if "time" in doc else doc
+    reference = run_inprocess(parse_scenario(unpaced))[0].trajectory()
     got = np.load(run_dir / "trajectory.npz")
     for key in ("t", "pose", "control", "phi"):
         assert got[key].dtype == np.float64, key
