@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
+from foxkit import assert_poses, foxglove_schema
 from proctools import require_module
 from runkit import ROOT, tether
 from scenkit import paper
@@ -27,6 +28,7 @@ from tether_recorder.scene import AGENT, BROKEN, ESCAPE, FORMATION, INFORMED, LI
 pd = require_module("pandas")
 jsonschema = require_module("jsonschema")
 mcap_reader = require_module("mcap.reader")
+mcap_protobuf = require_module("mcap_protobuf.decoder")
 
 DURATION = 2.0  # 21 ticks at dt 0.1
 
@@ -121,32 +123,42 @@ def test_export_refuses_what_is_not_a_finished_run(tmp_path: Path) -> None:
 # -- MCAP -----------------------------------------------------------------------------
 
 
-def _read_mcap(path: Path) -> tuple[Any, list[tuple[str, int, Any, dict[str, Any]]]]:
-    """The summary and every message: (topic, log time, its schema, decoded JSON)."""
+def _read_mcap(path: Path) -> tuple[Any, list[tuple[str, int, Any, Any]]]:
+    """The summary and every message: (topic, log time, its schema, decoded). Protobuf
+    with mcap-protobuf-support from the schemas in the file, JSON as JSON."""
+    decoders = mcap_protobuf.DecoderFactory()
     with path.open("rb") as f:
         reader = mcap_reader.make_reader(f)
         summary = reader.get_summary()
         out = []
         for schema, channel, message in reader.iter_messages(log_time_order=True):
-            assert channel.message_encoding == "json", channel.topic
-            assert schema is not None and schema.encoding == "jsonschema", channel.topic
             assert message.log_time == message.publish_time
-            out.append((channel.topic, message.log_time, schema,
-                        json.loads(message.data.decode("utf-8"))))
+            if channel.message_encoding == "json":
+                assert schema is not None and schema.encoding == "jsonschema", channel.topic
+                decoded = json.loads(message.data.decode("utf-8"))
+            else:
+                assert channel.message_encoding == schema.encoding == "protobuf", channel.topic
+                decoded = decoders.decoder_for("protobuf", schema)(message.data)
+            out.append((channel.topic, message.log_time, schema, decoded))
     return summary, out
 
 
-def _rgba(rgb: tuple[int, ...], alpha: int | None = None) -> dict[str, float]:
+def _rgba(rgb: tuple[int, ...], alpha: int | None = None) -> tuple[float, ...]:
     a = alpha if alpha is not None else (rgb[3] if len(rgb) > 3 else 255)
-    return {"r": rgb[0] / 255, "g": rgb[1] / 255, "b": rgb[2] / 255, "a": a / 255}
+    return rgb[0] / 255, rgb[1] / 255, rgb[2] / 255, a / 255
 
 
-def _entities(msg: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    return {e["id"]: e for e in msg["entities"]}
+def _color(c: Any) -> tuple[float, ...]:
+    return c.r, c.g, c.b, c.a
 
 
-def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path) -> None:
-    from tether_export.foxglove_schemas import FOXGLOVE_SCHEMAS
+def _entities(msg: Any) -> dict[str, Any]:
+    return {e.id: e for e in msg.entities}
+
+
+def test_mcap_reads_back_with_foxglove_schemas_and_is_the_run(
+        run_dir: Path, tmp_path: Path) -> None:
+    from tether_recorder.foxglove.messages import METRICS_SCHEMA
 
     out = tmp_path / "run.mcap"
     result = tether("export", str(run_dir), "--format", "mcap", "--out", str(out))
@@ -159,12 +171,18 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
     n = traj["pose"].shape[1]
     ns = [round(float(t) * 1e9) for t in traj["t"]]  # log times are simulated time
 
-    # Foxglove recognises the channels by these schema names; its own schemas, verbatim.
+    # Written by the SDK, with Foxglove's schemas as the SDK publishes them (protobuf
+    # FileDescriptorSets); the metrics are ours, JSON against their JSON Schema.
+    with out.open("rb") as f:
+        assert mcap_reader.make_reader(f).get_header().library.startswith("foxglove-sdk-python/")
     schemas = {s.name: s for s in summary.schemas.values()}
-    for name, text in FOXGLOVE_SCHEMAS.items():
-        assert schemas[name].data == text.encode(), name
-    topics = {c.topic: schemas_by_id.name for c in summary.channels.values()
-              for schemas_by_id in [summary.schemas[c.schema_id]]}
+    assert set(schemas) == {"foxglove.SceneUpdate", "foxglove.PosesInFrame", "foxglove.Log",
+                            "tether.Metrics"}
+    for name, schema in schemas.items():
+        if name != "tether.Metrics":
+            assert schema.encoding == "protobuf" and schema.data == foxglove_schema(name), name
+    assert json.loads(schemas["tether.Metrics"].data) == METRICS_SCHEMA
+    topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
     assert topics == {"/world/map/static": "foxglove.SceneUpdate",
                       "/world/map": "foxglove.SceneUpdate",
                       "/world/map/trails": "foxglove.SceneUpdate",
@@ -172,18 +190,14 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
                       "/metrics": "tether.Metrics", "/events": "foxglove.Log"}
     assert summary.statistics.message_count == len(messages)
 
-    # Every message validates against the schema it was written with.
-    validators: dict[str, Any] = {}
-    for topic, _, schema, msg in messages:
-        if schema.name not in validators:
-            doc = json.loads(schema.data)
-            jsonschema.validators.validator_for(doc).check_schema(doc)
-            validators[schema.name] = jsonschema.validators.validator_for(doc)(doc)
-        errors = list(validators[schema.name].iter_errors(msg))
-        assert not errors, f"{topic}: {errors[0].message} at {list(errors[0].absolute_path)}"
-    by_topic: dict[str, list[tuple[int, dict[str, Any]]]] = defaultdict(list)
+    # Every metrics message validates against the schema it was written with.
+    validator = jsonschema.validators.validator_for(METRICS_SCHEMA)(METRICS_SCHEMA)
+    by_topic: dict[str, list[tuple[int, Any]]] = defaultdict(list)
     for topic, t, _, msg in messages:
         by_topic[topic].append((t, msg))
+        if topic == "/metrics":
+            errors = list(validator.iter_errors(msg))
+            assert not errors, f"{errors[0].message} at {list(errors[0].absolute_path)}"
 
     # Every tick on the scene, poses and metrics channels, at its simulated time.
     for topic in ("/world/map", "/world/agents/poses", "/metrics"):
@@ -201,15 +215,10 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
         want_phi = {} if k == 0 else dict(zip(ids, traj["phi"][k - 1].tolist(), strict=True))
         assert msg["phi"] == {a: (v if math.isfinite(v) else None) for a, v in want_phi.items()}
 
-    # Poses: x, y exactly, the heading as a rotation about z.
+    # Poses: x, y bit for bit (doubles), the heading as the rotation about z.
     for k, (t, msg) in enumerate(by_topic["/world/agents/poses"]):
-        assert msg["frame_id"] == "world"
-        assert msg["timestamp"] == {"sec": t // 10**9, "nsec": t % 10**9}
-        got = np.array([[p["position"]["x"], p["position"]["y"],
-                         2 * math.atan2(p["orientation"]["z"], p["orientation"]["w"])]
-                        for p in msg["poses"]])
-        _same_bits(got[:, :2], traj["pose"][k, :, :2], f"poses at tick {k}")
-        np.testing.assert_allclose(np.cos(got[:, 2]), np.cos(traj["pose"][k, :, 2]), atol=1e-12)
+        assert msg.frame_id == "world" and msg.timestamp.ToNanoseconds() == t
+        assert_poses(msg, traj["pose"][k], f"poses at tick {k}")
     poses_channel = next(c for c in summary.channels.values() if c.topic == "/world/agents/poses")
     assert poses_channel.metadata["agent_ids"] == ",".join(ids)
 
@@ -218,14 +227,14 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
     informed = set(scenario["task"].get("informed") or [])
     for k, (_, msg) in enumerate(by_topic["/world/map"]):
         ent = _entities(msg)
-        agents = ent["world/map/agents"]["spheres"]
-        assert [(s["pose"]["position"]["x"], s["pose"]["position"]["y"]) for s in agents] == \
+        agents = ent["world/map/agents"].spheres
+        assert [(s.pose.position.x, s.pose.position.y) for s in agents] == \
             [tuple(p) for p in traj["pose"][k, :, :2].tolist()]
-        assert [s["color"] for s in agents] == \
+        assert [_color(s.color) for s in agents] == \
             [_rgba(INFORMED if a in informed else AGENT) for a in ids]
-        disks = ent["world/map/sensing"]["cylinders"]
-        assert len(disks) == n and all(d["size"]["x"] == 2 * radius for d in disks)
-        assert all(d["color"] == _rgba(SENSING) for d in disks)
+        disks = ent["world/map/sensing"].cylinders
+        assert len(disks) == n and all(d.size.x == 2 * radius for d in disks)
+        assert all(_color(d.color) == _rgba(SENSING) for d in disks)
         colours = {"links": LINK, "escape": ESCAPE, "formation": FORMATION, "broken": BROKEN}
         drawn = 0
         for name, colour in colours.items():
@@ -234,13 +243,14 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
                 assert name in ("formation", "broken") and scenario["task"]["kind"] != \
                     "formation"
                 continue
-            (line,) = graph["lines"]
-            assert line["type"] == 2 and line["color"] == _rgba(colour)  # LINE_LIST
+            (line,) = graph.lines
+            assert line.type == 2 and _color(line.color) == _rgba(colour)  # LINE_LIST
             if name != "broken":
-                drawn += len(line["points"]) // 2
+                drawn += len(line.points) // 2
         pairs = close_pairs_with_distance(traj["pose"][k, :, :2], radius)[0]
         assert drawn == len(pairs), f"tick {k}: {drawn} edges drawn, {len(pairs)} pairs"
         assert ("world/map/agents/heading" in ent) == (scenario["task"]["kind"] == "rendezvous")
+        assert "world/map/graph/messages" not in ent  # no agent sent a message
     static = _entities(by_topic["/world/map/static"][0][1])
     assert "world/map/boundary" in static
     assert ("world/map/obstacles" in static) == bool(scenario["world"]["obstacles"])
@@ -249,10 +259,10 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
     # Events: one foxglove.Log per line of events.jsonl, at its simulated time.
     lines = [json.loads(x) for x in (run_dir / "events.jsonl").read_text().splitlines() if x]
     logs = [msg for _, msg in by_topic["/events"]]
-    assert Counter(m["message"].split(" ")[0].rstrip(":") for m in logs) == \
+    assert Counter(m.message.split(" ")[0].rstrip(":") for m in logs) == \
         Counter(e["kind"] for e in lines)
-    assert {m["level"] for m in logs} <= {2, 3}
-    assert logs[-1]["message"].startswith("run_stop")
+    assert {m.level for m in logs} <= {2, 3}  # INFO, WARNING
+    assert logs[-1].message.startswith("run_stop")
     stop = next(e for e in lines if e["kind"] == "run_stop")
     assert by_topic["/events"][-1][0] == round(stop["t"] * 1e9)
 
@@ -263,6 +273,30 @@ def test_mcap_reads_back_validates_and_is_the_run(run_dir: Path, tmp_path: Path)
         assert json.loads(attachment.data) == scenario
         (meta,) = list(reader.iter_metadata())
         assert meta.name == "tether" and json.loads(meta.metadata["agent_ids"]) == ids
+
+
+def test_mcap_draws_the_links_of_the_messages_delivered(tmp_path: Path) -> None:
+    """flood_chain: each agent hears its neighbours' messages; state k's links are the
+    deliveries into its readings (messages.log), sender to recipient."""
+    from tether_world.messagelog import read_messages
+
+    out = tmp_path / "run"
+    result = tether("run", str(ROOT / "scenarios" / "flood_chain.yaml"), "--inprocess",
+                    "--out", str(out), "-q", "--no-recorder")
+    assert result.returncode == 0, result.stderr
+    assert tether("export", str(out), "--format", "mcap", "-q").returncode == 0
+    _, messages = _read_mcap(out / "recording.mcap")
+    pose = _npz(out / "trajectory.npz")["pose"]
+    deliveries = read_messages(out).deliveries
+    scenes = [msg for topic, _, _, msg in messages if topic == "/world/map"]
+    assert len(scenes) == len(pose) and deliveries
+    for k, msg in enumerate(scenes):
+        (line,) = _entities(msg)["world/map/graph/messages"].lines
+        got = [(p.x, p.y) for p in line.points]
+        recipients, senders, _ = deliveries.get(k, ([], [], []))
+        want = [tuple(pose[k, a, :2].tolist()) for s, r in zip(senders, recipients, strict=True)
+                for a in (s, r)]
+        assert got == want, f"tick {k}"
 
 
 # -- a missing dependency -------------------------------------------------------------

@@ -13,7 +13,7 @@ from tether_recorder.replay import recorded_events
 from tether_recorder.scene import Scene
 from tether_schemas.wire import EventMsg
 from tether_world.rundir import SCENARIO_NAME
-from tether_world.runread import read_run
+from tether_world.runread import StoredRun, read_run
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,7 @@ class RunData:
     phi: np.ndarray  # (T-1, N): phi_i reported with control[k]
     series: dict[str, np.ndarray]  # metrics.npz without t: name -> (T,)
     events: tuple[EventMsg, ...]
+    stored: StoredRun  # what read_run checked: for the exporters that read it tick by tick
 
     @property
     def ticks(self) -> int:
@@ -43,4 +44,4 @@ def load_run(path: Path) -> RunData:
         scenario_json=(path / SCENARIO_NAME).read_text(encoding="utf-8"),
         scene=Scene.from_scenario(run.scenario),
         agent_ids=run.agent_ids, t=run.t, pose=run.pose, control=run.control, phi=run.phi,
-        series=run.series, events=tuple(recorded_events(run)))
+        series=run.series, events=tuple(recorded_events(run)), stored=run)

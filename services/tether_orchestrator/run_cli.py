@@ -90,7 +90,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "each way per agent host and tick, holding each of its agents' own readings "
              "(same results, far fewer messages for large swarms)",
     )
-    add_viewer_arguments(parser)
+    add_viewer_arguments(parser, foxglove=True)
     add_zenoh_arguments(parser)
 
 

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the resolved scenario (default: DIR/scenario.json)")
     parser.add_argument("--rrd", type=Path, default=None, metavar="FILE",
                         help="where to write the recording (default: DIR/recording.rrd)")
-    add_viewer_arguments(parser)
+    add_viewer_arguments(parser, foxglove=True)
     add_zenoh_arguments(parser)
 
 

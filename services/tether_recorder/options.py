@@ -15,6 +15,10 @@ from dataclasses import dataclass
 MODES = ("none", "spawn", "serve", "web", "connect")
 DEFAULT_GRPC_PORT = 9876  # Rerun's own default: `rerun --connect` with no URL finds it
 DEFAULT_WEB_PORT = 9090  # Rerun's default web viewer port
+# `--viewer foxglove` (tether run, tether recorder): Foxglove's WebSocket server in the
+# recorder instead of a Rerun viewer; the .rrd is written as in mode none.
+FOXGLOVE = "foxglove"
+DEFAULT_FOXGLOVE_PORT = 8765  # the Foxglove app's default
 
 MODE_HELP = (
     "none: only save the .rrd (default); spawn: start a native Rerun viewer on this machine "
@@ -22,6 +26,8 @@ MODE_HELP = (
     "`rerun --connect URL` (the URL is printed); web: serve Rerun's web viewer too and print "
     "its http URL; connect: stream into a viewer that is already running (see --connect-viewer)"
 )
+FOXGLOVE_HELP = ("; foxglove: serve the run live to the Foxglove app over WebSocket "
+                 "(--foxglove-port; the .rrd is written too)")
 
 
 @dataclass(frozen=True)
@@ -34,7 +40,9 @@ class ViewerOptions:
     bind: str = "127.0.0.1"
     port: int = DEFAULT_GRPC_PORT
     web_port: int = DEFAULT_WEB_PORT
-    linger: float = 0.0  # serve/web: keep serving this long after the run
+    linger: float = 0.0  # serve/web/foxglove: keep serving this long after the run
+    foxglove: bool = False  # --viewer foxglove (then mode is none)
+    foxglove_port: int = DEFAULT_FOXGLOVE_PORT
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> ViewerOptions:
@@ -47,6 +55,10 @@ class ViewerOptions:
             mode = "connect"
             check_grpc_url(url)
         mode = mode or "none"
+        foxglove = mode == FOXGLOVE
+        if foxglove:
+            mode = "none"
+            _check_foxglove_sdk()
         if mode == "connect" and url is None:
             raise ValueError("--viewer connect needs --connect-viewer URL "
                              "(e.g. rerun+http://127.0.0.1:9876/proxy)")
@@ -57,15 +69,20 @@ class ViewerOptions:
                      serving)
         web_port = _port("--web-port", args.web_port, DEFAULT_WEB_PORT, "0.0.0.0",
                          mode == "web")
-        return cls(mode, url, args.viewer_bind, port, web_port, args.linger)
+        foxglove_port = _port("--foxglove-port", getattr(args, "foxglove_port", None),
+                              DEFAULT_FOXGLOVE_PORT, args.viewer_bind, foxglove)
+        return cls(mode, url, args.viewer_bind, port, web_port, args.linger, foxglove,
+                   foxglove_port)
 
     def argv(self) -> list[str]:
         """The same options as flags, for a recorder child process."""
-        out = ["--viewer", self.mode, "--viewer-bind", self.bind,
+        out = ["--viewer", FOXGLOVE if self.foxglove else self.mode, "--viewer-bind", self.bind,
                "--viewer-port", str(self.port), "--web-port", str(self.web_port),
                "--linger", repr(self.linger)]
         if self.url is not None:
             out += ["--connect-viewer", self.url]
+        if self.foxglove:
+            out += ["--foxglove-port", str(self.foxglove_port)]
         return out
 
     @property
@@ -79,8 +96,17 @@ class ViewerOptions:
         host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
         return f"http://{host}:{self.web_port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
 
+    @property
+    def foxglove_url(self) -> str:
+        host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
+        return f"ws://{host}:{self.foxglove_port}"
+
     def announce(self) -> str | None:
         """What a user must be told to reach the viewer (None when nothing to do)."""
+        if self.foxglove:
+            from tether_recorder.foxglove import announce
+
+            return announce(self.foxglove_url)
         if self.mode == "serve":
             return f"Rerun: attach viewers with: rerun --connect {self.grpc_url}"
         if self.mode == "web":
@@ -103,9 +129,23 @@ def _port(flag: str, given: int | None, default: int, bind: str, check: bool) ->
         return int(s.getsockname()[1])
 
 
-def add_viewer_arguments(parser: argparse.ArgumentParser) -> None:
+def _check_foxglove_sdk() -> None:
+    from tether_recorder.foxglove import SDK_MISSING, sdk_available
+
+    if not sdk_available():
+        raise ValueError(f"--viewer foxglove: {SDK_MISSING}")
+
+
+def add_viewer_arguments(parser: argparse.ArgumentParser, foxglove: bool = False) -> None:
+    """The viewer flags; ``foxglove``: also ``--viewer foxglove`` and ``--foxglove-port``
+    (the commands that record a run)."""
     group = parser.add_argument_group("viewer")
-    group.add_argument("--viewer", choices=MODES, default=None, help=MODE_HELP)
+    group.add_argument("--viewer", choices=(*MODES, FOXGLOVE) if foxglove else MODES,
+                       default=None, help=MODE_HELP + (FOXGLOVE_HELP if foxglove else ""))
+    if foxglove:
+        group.add_argument("--foxglove-port", type=int, default=None, metavar="PORT",
+                           help="--viewer foxglove: the WebSocket port (default "
+                                f"{DEFAULT_FOXGLOVE_PORT}, or a free one if that is taken)")
     group.add_argument("--connect-viewer", metavar="URL", default=None,
                        help="gRPC URL of a running viewer (implies --viewer connect), "
                             "e.g. rerun+http://127.0.0.1:9876/proxy")
@@ -116,10 +156,10 @@ def add_viewer_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"HTTP port of the web viewer (default {DEFAULT_WEB_PORT}, or a "
                             "free one; Rerun binds it on every interface)")
     group.add_argument("--viewer-bind", default="127.0.0.1", metavar="ADDR",
-                       help="address the gRPC server binds (default 127.0.0.1; "
-                            "0.0.0.0 lets other machines attach)")
+                       help="address the gRPC server (and the Foxglove server) binds "
+                            "(default 127.0.0.1; 0.0.0.0 lets other machines attach)")
     group.add_argument("--linger", type=float, default=0.0, metavar="S",
-                       help="serve/web: keep serving S seconds after the run so that late "
+                       help="serve/web/foxglove: keep serving S seconds after the run so that late "
                             "viewers still get all of it (default 0; Ctrl-C ends it)")
 
 

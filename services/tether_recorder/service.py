@@ -47,10 +47,11 @@ from tether_recorder.catchup import CatchUp, HistoryClient, plain
 from tether_recorder.frames import FrameLogger
 from tether_recorder.options import ViewerOptions
 from tether_recorder.scene import Scene
-from tether_recorder.sink import OncePerTick
+from tether_recorder.sink import Both, OncePerTick, Sink
 from tether_schemas.wire import EventMsg, StateMsg
 
 if TYPE_CHECKING:
+    from tether_recorder.foxglove.live import LiveServer
     from tether_schemas.scenario import Scenario
 
 M = TypeVar("M", bound=BaseModel)
@@ -90,10 +91,12 @@ def new_recording(run_id: str, scene: Scene) -> tuple[Any, Any]:
 class Recorder:
     """The queue between zenoh's threads and the logging worker."""
 
-    def __init__(self, run_id: str, logger: FrameLogger, run_dir: Path | None = None) -> None:
+    def __init__(self, run_id: str, logger: FrameLogger, run_dir: Path | None = None,
+                 also: Sink | None = None) -> None:
         self.run_id = run_id
         self.logger = logger
-        self.sink = OncePerTick(logger)
+        # ``also``: a live viewer beside the recording (--viewer foxglove), fed the same.
+        self.sink = OncePerTick(logger if also is None else Both(logger, also))
         self.run_dir = run_dir  # for a run that finished before we came
         self.catchup: CatchUp | None = None  # set once the session is open: attach()
         self.queue: collections.deque[tuple[str, bytes]] = collections.deque()
@@ -280,6 +283,24 @@ def _yield_cpu() -> None:
         os.nice(NICE)
 
 
+def _open_foxglove(viewer: ViewerOptions, scene: Scene, run_id: str) -> LiveServer | None:
+    """--viewer foxglove: the live server (tether_recorder.foxglove.live), or None with a
+    warning when it cannot be had; the recording goes on either way."""
+    if not viewer.foxglove:
+        return None
+    from tether_recorder.foxglove import SDK_MISSING, sdk_available
+
+    if not sdk_available():
+        print(f"recorder: viewer mode 'foxglove' unavailable: {SDK_MISSING}", flush=True)
+        return None
+    from tether_recorder.foxglove.live import open_live
+
+    live, lines = open_live(scene, run_id, viewer.bind, viewer.foxglove_port)
+    for line in lines:
+        print(line, flush=True)
+    return live
+
+
 def record(
     scenario: Scenario, run_id: str, rrd: Path, zenoh_options: ZenohOptions,
     viewer: ViewerOptions, log_dir: Path | None = None, run_dir: Path | None = None,
@@ -301,7 +322,8 @@ def record(
     else:
         rec.send_blueprint(blueprint)
     log_scene(rec, scene)
-    recorder = Recorder(run_id, FrameLogger(rec, scene), run_dir)
+    live = _open_foxglove(viewer, scene, run_id)
+    recorder = Recorder(run_id, FrameLogger(rec, scene), run_dir, also=live)
     worker = threading.Thread(target=recorder.work, name="recorder-worker", daemon=True)
     started = time.perf_counter()
     try:
@@ -327,7 +349,11 @@ def record(
         if worker.is_alive():
             worker.join(timeout=5.0)
         wall = time.perf_counter() - started
-        sinks.close()
+        try:
+            sinks.close()
+        finally:
+            if live is not None:
+                live.close(viewer.linger)
         extra = (f", {recorder.from_history} from the world's history"
                  if recorder.from_history else "")
         extra += f", {recorder.dropped} live states dropped" if recorder.dropped else ""

@@ -43,3 +43,20 @@ class OncePerTick:
         if msg.kind == "run_stop":
             self.stop_tick = msg.tick
             self.stop_seen_at = time.monotonic()
+
+
+class Both:
+    """Two sinks fed the same states and events: the Rerun recording and a live viewer of
+    another kind (tether_recorder.foxglove.live)."""
+
+    def __init__(self, first: Sink, second: Sink) -> None:
+        self.first = first
+        self.second = second
+
+    def log_states(self, msgs: Sequence[StateMsg]) -> None:
+        self.first.log_states(msgs)
+        self.second.log_states(msgs)
+
+    def log_event(self, msg: EventMsg) -> None:
+        self.first.log_event(msg)
+        self.second.log_event(msg)

@@ -33,8 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="gRPC port that serves the recording to the web viewer "
                              "(default 9877)")
     parser.add_argument("--bind", default="127.0.0.1", metavar="ADDR",
-                        help="address of the gRPC server (default 127.0.0.1; 0.0.0.0 for "
-                             "browsers on other machines)")
+                        help="address of the gRPC server (or of the Foxglove server; "
+                             "default 127.0.0.1; 0.0.0.0 for browsers on other machines)")
+    parser.add_argument("--foxglove", action="store_true",
+                        help="serve the finished run DIR to the Foxglove app over WebSocket "
+                             "instead (play, pause, seek; Ctrl-C stops it)")
+    parser.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
+                        help="--foxglove: the WebSocket port (default 8765)")
 
 
 def recording_of(path: Path) -> Path | None:
@@ -51,6 +56,8 @@ def main(args: argparse.Namespace) -> int:
     if not args.run.exists():
         print(f"tether view: {args.run} does not exist", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.foxglove:
+        return _serve_foxglove(args)
     rrd = recording_of(args.run)
     if rrd is None:
         print(f"tether view: no recording.rrd in {args.run} (was it run with --no-recorder? "
@@ -64,6 +71,28 @@ def main(args: argparse.Namespace) -> int:
     if args.web:
         return _serve_web(rerun, rrd, args)
     return _native(rerun, rrd)
+
+
+def _serve_foxglove(args: argparse.Namespace) -> int:
+    """The run directory (not its .rrd) to Foxglove: tether_recorder.foxglove.playback."""
+    from tether_core.errors import RunDirectoryError, ViewerUnavailable
+    from tether_recorder.foxglove import require_sdk
+    from tether_world.runread import read_run
+
+    try:
+        run = read_run(args.run)
+    except RunDirectoryError as exc:
+        print(f"tether view: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        require_sdk()
+        from tether_recorder.foxglove.playback import serve
+
+        serve(run, args.bind, args.foxglove_port, say=lambda text: print(text, flush=True))
+    except ViewerUnavailable as exc:
+        print(f"tether view: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def _native(rerun: str, rrd: Path) -> int:
