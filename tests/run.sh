@@ -5,6 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash deploy/install.sh dev   # also the example controllers, which the tests run
+if command -v npm >/dev/null; then
+  echo "== npm ci (tests/foxglove_client: Foxglove's own client, pinned by its package-lock.json)"
+  (cd tests/foxglove_client && npm ci --no-audit --no-fund --loglevel=error)
+fi
 echo "== uv lock --check (uv.lock matches pyproject.toml; refresh: bash deploy/lock.sh)"
 .venv/bin/uv lock --check
 echo "== ruff"

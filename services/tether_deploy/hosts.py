@@ -97,10 +97,11 @@ class World(_Strict):
 
 class Recorder(_Strict):
     host: Name
-    viewer: Literal["none", "serve", "web"] = "none"
+    viewer: Literal["none", "serve", "web", "foxglove"] = "none"
     viewer_bind: str = Field("127.0.0.1", min_length=1)
     viewer_port: Port = 9876
     web_port: Port = 9090
+    foxglove_port: Port = 8765  # viewer: foxglove (the host needs the extra `foxglove`)
     linger: float = Field(0.0, ge=0)
 
 

@@ -99,6 +99,8 @@ def make_plan(h: HostsFile, groups: list[list[str]], run_id: str, out: str | Non
             rec_t.directory, "runs", run_id)
         viewer = ["--viewer", r.viewer, "--viewer-bind", r.viewer_bind, "--viewer-port",
                   str(r.viewer_port), "--web-port", str(r.web_port), "--linger", repr(r.linger)]
+        if r.viewer == "foxglove":
+            viewer += ["--foxglove-port", str(r.foxglove_port)]
         plan.services.append(Service("recorder", rec_t,
                                      [*tether(rec_t, "recorder"), "--out", rec_dir, *viewer],
                                      1, frozenset({"recorder/recorder"})))

@@ -196,7 +196,8 @@ def _run_and_report(args: argparse.Namespace, err: Console, scenario, run: RunDi
         _say(err, f"Run directory: {out}")
         return EXIT_FAILED
     if not args.quiet:
-        print_summary(outcome.metrics, out)
+        print_summary(outcome.metrics, out, foxglove=viewer.foxglove_url
+                      if viewer is not None and viewer.foxglove else None)
     if outcome.status == "interrupted":
         _say(err, f"Interrupted at tick {outcome.metrics['ticks']}; the run directory holds "
                   f"every tick up to it: {out}")
@@ -257,6 +258,9 @@ def _distributed_only_problem(args: argparse.Namespace, external: list[str]) -> 
     services, or ''."""
     if args.inprocess and args.run is not None:
         return "--run: an in-process run has no bus, so no run id; drop --run or --inprocess"
+    if args.inprocess and args.viewer == "foxglove":
+        return ("--viewer foxglove: an in-process run has nothing to stream while it goes; "
+                "run it, then serve it with `tether view DIR --foxglove`")
     if args.paused and (args.inprocess or args.attach):
         return ("--paused: only a run that starts its own world can start paused (an "
                 "in-process run has no clock to operate; attached services were started "

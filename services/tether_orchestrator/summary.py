@@ -60,8 +60,10 @@ def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:
     return f"{value}{unit}"
 
 
-def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = None) -> None:
-    """What a user needs to know about the run, on one screen."""
+def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = None,
+                  foxglove: str | None = None) -> None:
+    """What a user needs to know about the run, on one screen. ``foxglove``: the URL the
+    run was served at live (--viewer foxglove)."""
     console = console or Console()
     table = Table(title=f"{metrics['scenario']} ({metrics['mode']}, {metrics['status']})",
                   show_header=False)
@@ -103,6 +105,15 @@ def print_summary(metrics: dict[str, Any], out: Path, console: Console | None = 
         # Commands to copy: never wrapped at the terminal's width, never marked up.
         for line in (f"Open it in the Rerun viewer: {tether} view {out}",
                      f"No display: {tether} view {out} --web"):
+            console.print(line, soft_wrap=True, markup=False, highlight=False)
+    if foxglove is not None:
+        from tether_recorder.foxglove import announce
+
+        tether = _command("tether")
+        for line in (f"{announce(foxglove)} (live during the run)",
+                     f"Again, with play, pause and seek: {tether} view {out} --foxglove "
+                     "(then open the URL it prints the same way); as a file: "
+                     f"{tether} export {out} --format mcap"):
             console.print(line, soft_wrap=True, markup=False, highlight=False)
 
 
