@@ -236,7 +236,7 @@ def test_mcap_reads_back_with_foxglove_schemas_and_is_the_run(
         assert len(disks) == n and all(d.size.x == 2 * radius for d in disks)
         assert all(_color(d.color) == _rgba(SENSING) for d in disks)
         colours = {"links": LINK, "escape": ESCAPE, "formation": FORMATION, "broken": BROKEN}
-        drawn = 0
+        drawn: list[tuple[int, ...]] = []
         for name, colour in colours.items():
             graph = ent.get(f"world/map/graph/{name}")
             if graph is None:
@@ -245,10 +245,15 @@ def test_mcap_reads_back_with_foxglove_schemas_and_is_the_run(
                 continue
             (line,) = graph.lines
             assert line.type == 2 and _color(line.color) == _rgba(colour)  # LINE_LIST
+            if line.indices:  # into the agents' points
+                assert [(p.x, p.y) for p in line.points] == \
+                    [tuple(p) for p in traj["pose"][k, :, :2].tolist()]
             if name != "broken":
-                drawn += len(line.points) // 2
-        pairs = close_pairs_with_distance(traj["pose"][k, :, :2], radius)[0]
-        assert drawn == len(pairs), f"tick {k}: {drawn} edges drawn, {len(pairs)} pairs"
+                drawn += [tuple(sorted(line.indices[q:q + 2]))
+                          for q in range(0, len(line.indices), 2)]
+        i, j, _ = close_pairs_with_distance(traj["pose"][k, :, :2], radius)
+        assert sorted(drawn) == sorted(zip(i.tolist(), j.tolist(), strict=True)), \
+            f"tick {k}: every pair within R drawn once"
         assert ("world/map/agents/heading" in ent) == (scenario["task"]["kind"] == "rendezvous")
         assert "world/map/graph/messages" not in ent  # no agent sent a message
     static = _entities(by_topic["/world/map/static"][0][1])
@@ -292,7 +297,7 @@ def test_mcap_draws_the_links_of_the_messages_delivered(tmp_path: Path) -> None:
     assert len(scenes) == len(pose) and deliveries
     for k, msg in enumerate(scenes):
         (line,) = _entities(msg)["world/map/graph/messages"].lines
-        got = [(p.x, p.y) for p in line.points]
+        got = [(line.points[i].x, line.points[i].y) for i in line.indices]
         recipients, senders, _ = deliveries.get(k, ([], [], []))
         want = [tuple(pose[k, a, :2].tolist()) for s, r in zip(senders, recipients, strict=True)
                 for a in (s, r)]

@@ -92,13 +92,15 @@ class LiveRun:
                                              realtime=2.0)))
         self.out = tmp / "run"
         self.err = tmp / "run.err"
+        self.summary = tmp / "run.out"
         self.port = free_port()
         self.url = f"ws://127.0.0.1:{self.port}"
-        with self.err.open("w") as err:
+        with self.err.open("w") as err, self.summary.open("w") as summary:
             self.process = subprocess.Popen(
                 [sys.executable, "-m", "tether_cli.main", "run", str(path), "--out",
-                 str(self.out), "-q", "--paused", "--viewer", "foxglove", "--foxglove-port",
-                 str(self.port)], cwd=ROOT, stderr=err, text=True)
+                 str(self.out), "--paused", "--viewer", "foxglove", "--foxglove-port",
+                 str(self.port)], cwd=ROOT, stdout=summary, stderr=err, text=True,
+                env=os.environ | {"COLUMNS": "300"})
         wait_until(lambda: "is paused at tick 0" in self.err.read_text()
                    or self.process.poll() is not None, 90, "the run to be paused at tick 0")
         text = self.err.read_text()
@@ -186,6 +188,10 @@ def test_a_live_run_is_followed_tick_by_tick_by_our_client_and_foxglove_s(
     before = [t for top, t, _ in b.messages[:arrived.index(STATIC)] if top == POSES]
     assert all(t <= ns[first + 10] for t in before), before
 
+    summary = run.summary.read_text()
+    assert f"Foxglove: open {run.url} in the Foxglove app" in summary, summary
+    assert f"view {run.out} --foxglove" in summary
+
     # Both sinks: the Rerun recording too.
     assert (run.out / "recording.rrd").stat().st_size > 0
     assert "51 ticks logged" in (run.out / "logs" / "recorder.log").read_text()
@@ -219,11 +225,14 @@ async def _play(url: str, ns: list[int]) -> tuple[Received, dict[str, Any]]:
         await c.until(lambda g: bool(g.of(POSES)) and bool(g.of(STATIC)), 20)
         seen["paused at"] = [t for t, _ in c.got.of(POSES)]
         await c.playback("play", speed=20.0, request_id="play")
-        await c.until(lambda g: any(s["status"] == "Ended" for s in g.playback), 30)
+        # The playback state and the data travel apart: Ended may come before the last tick.
+        await c.until(lambda g: any(s["status"] == "Ended" for s in g.playback)
+                      and g.of(POSES)[-1][0] == ns[-1], 30)
         seen["played"] = [t for t, _ in c.got.of(POSES)]
         count = len(c.got.of(POSES))
         await c.playback("pause", seek_ns=2_000_000_000, request_id="seek")
-        await c.until(lambda g: len(g.of(POSES)) > count, 20)
+        await c.until(lambda g: len(g.of(POSES)) > count
+                      and any(s["request_id"] == "seek" for s in g.playback), 20)
         seen["seek"] = c.got.of(POSES)[count:]
         seen["seek state"] = next(s for s in c.got.playback if s["request_id"] == "seek")
         await c.playback("play", speed=1.0, request_id="slow")
@@ -332,6 +341,33 @@ def test_viewer_foxglove_options_reach_the_recorder_as_flags() -> None:
     add_viewer_arguments(plain)  # tether field: no run to stream
     with pytest.raises(SystemExit):
         plain.parse_args(["--viewer", "foxglove"])
+
+
+def test_a_deploy_s_recorder_serves_foxglove_when_its_hosts_file_says_so(
+        tmp_path: Path) -> None:
+    from tether_deploy.hosts import check_against, load_hosts
+    from tether_deploy.plan import make_plan
+
+    port = free_port()
+    doc = {"name": "lab", "hosts": {"sim": {"ssh": "tether@10.0.0.2"}}, "router": {"host": "sim"},
+           "world": {"host": "sim"}, "agents": [{"host": "sim"}],
+           "recorder": {"host": "sim", "viewer": "foxglove", "viewer_bind": "0.0.0.0",
+                        "foxglove_port": port}}
+    (tmp_path / "hosts.yaml").write_text(yaml.safe_dump(doc))
+    hosts = load_hosts(tmp_path / "hosts.yaml")
+    plan = make_plan(hosts, check_against(hosts, ("r0",), "x"), "lab-1")
+    argv = next(s.argv for s in plan.services if s.name == "recorder")
+    flags = argv[argv.index("--viewer"):]
+    assert flags[:2] == ["--viewer", "foxglove"] and "--foxglove-port" in flags
+    import argparse
+
+    from tether_recorder.options import ViewerOptions, add_viewer_arguments
+
+    parser = argparse.ArgumentParser()
+    add_viewer_arguments(parser, foxglove=True)
+    known, _ = parser.parse_known_args(flags)
+    opts = ViewerOptions.from_args(known)  # what the recorder there makes of them
+    assert (opts.foxglove, opts.foxglove_port, opts.bind) == (True, port, "0.0.0.0")
 
 
 def test_trails_rewound_for_a_seek_are_the_trails_played_up_to_there() -> None:

@@ -120,6 +120,14 @@ def _line(kind: LinePrimitiveLineType, xy: np.ndarray, fill: Color, thickness: f
     return LinePrimitive(type=kind, pose=_ORIGIN, thickness=thickness, points=points, color=fill)
 
 
+def _indexed(points: list[Point3], edges: np.ndarray, fill: Color, thickness: float,
+             z: float) -> LinePrimitive:
+    """A line list of ``edges`` (E, 2) between ``points``, by index, ``z`` above them."""
+    return LinePrimitive(type=LinePrimitiveLineType.LineList, pose=pose(0.0, 0.0, z),
+                         thickness=thickness, points=points if len(edges) else [], color=fill,
+                         indices=np.asarray(edges, dtype=np.int64).reshape(-1).tolist())
+
+
 def _sphere(x: float, y: float, diameter: float, fill: Color, z: float = 0.0) -> SpherePrimitive:
     return SpherePrimitive(pose=pose(x, y, z), size=Vector3(x=diameter, y=diameter, z=diameter),
                            color=fill)
@@ -204,12 +212,20 @@ class SceneMessages:
 
     def map(self, ns: int, xyt: np.ndarray, links: np.ndarray | None = None) -> SceneUpdate:
         """Agents, headings, sensing disks, the graph, the neighbour messages (when
-        ``links`` is given: (E, 2) agent indices, sender first) and the desired shape."""
+        ``links`` is given: (E, 2) agent indices, sender first) and the desired shape.
+
+        Cheap for crowds: the agents' poses are built once and shared by their spheres and
+        disks, and every line between agents indexes one list of the agents' points (its
+        height in the line's pose) instead of repeating two points per edge."""
         s, when = self.scene, stamp(ns)
         pos = xyt[:, :2]
+        xy = pos.tolist()
+        at = [Pose(position=Vector3(x=x, y=y, z=0.0), orientation=_UPRIGHT) for x, y in xy]
+        points = [Point3(x=x, y=y, z=0.0) for x, y in xy]
+        ball = Vector3(x=s.collision_buffer, y=s.collision_buffer, z=s.collision_buffer)
         entities = [_entity(f"{MAP}/agents", when, spheres=[  # the Rerun view's radius 0.5 delta_1
-            _sphere(x, y, s.collision_buffer, fill)
-            for (x, y), fill in zip(pos.tolist(), self.fills, strict=True)])]
+            SpherePrimitive(pose=p, size=ball, color=fill)
+            for p, fill in zip(at, self.fills, strict=True)])]
         if s.unicycle.any():
             length = 0.35 * s.sensing_radius
             fills = [f for f, u in zip(self.fills, s.unicycle.tolist(), strict=True) if u]
@@ -217,48 +233,44 @@ class SceneMessages:
                 _arrow(x, y, th, length, 0.05, fill)
                 for (x, y, th), fill in zip(xyt[s.unicycle].tolist(), fills, strict=True)]))
         r, sensing = s.sensing_radius, color(SENSING)
-        entities.append(_entity(f"{MAP}/sensing", when, cylinders=[
-            CylinderPrimitive(pose=pose(x, y, Z_SENSING), size=Vector3(x=2 * r, y=2 * r, z=0.002),
-                              bottom_scale=1.0, top_scale=1.0, color=sensing)
-            for x, y in pos.tolist()]))
-        entities.extend(self._graph(when, pos))
+        disk = Vector3(x=2 * r, y=2 * r, z=0.002)
+        entities.append(_entity(f"{MAP}/sensing", when, cylinders=[  # at Z_SENSING, 0
+            CylinderPrimitive(pose=p, size=disk, bottom_scale=1.0, top_scale=1.0, color=sensing)
+            for p in at]))
+        entities.extend(self._graph(when, pos, points))
         if links is not None:
-            seg = np.stack([pos[links[:, 0]], pos[links[:, 1]]], axis=1) if len(links) \
-                else np.zeros((0, 2, 2))
-            entities.append(_entity(f"{MAP}/graph/messages", when, lines=[_line(
-                LinePrimitiveLineType.LineList, seg, color(MESSAGE), 0.02, Z_MESSAGES)]))
+            entities.append(_entity(f"{MAP}/graph/messages", when, lines=[_indexed(
+                points, links, color(MESSAGE), 0.02, Z_MESSAGES)]))
         if s.shape is not None:
-            ghost = s.shape - s.shape.mean(axis=0) + pos.mean(axis=0)
-            a, b = s.edges[:, 0], s.edges[:, 1]
+            ghost = (s.shape - s.shape.mean(axis=0) + pos.mean(axis=0)).tolist()
             faint = color(FORMATION, 110)
+            small = Vector3(x=0.6 * s.collision_buffer, y=0.6 * s.collision_buffer,
+                            z=0.6 * s.collision_buffer)
             entities.append(_entity(f"{MAP}/desired", when, spheres=[
-                _sphere(x, y, 0.6 * s.collision_buffer, faint, Z_DESIRED)
-                for x, y in ghost.tolist()]))
-            entities.append(_entity(f"{MAP}/desired/edges", when, lines=[_line(
-                LinePrimitiveLineType.LineList, np.stack([ghost[a], ghost[b]], axis=1), faint,
-                0.02, Z_DESIRED)]))
+                SpherePrimitive(pose=pose(x, y, Z_DESIRED), size=small, color=faint)
+                for x, y in ghost]))
+            entities.append(_entity(f"{MAP}/desired/edges", when, lines=[_indexed(
+                [Point3(x=x, y=y, z=0.0) for x, y in ghost], s.edges, faint, 0.02, Z_DESIRED)]))
         return SceneUpdate(entities=entities)
 
-    def _graph(self, when: Timestamp, pos: np.ndarray) -> list[SceneEntity]:
+    def _graph(self, when: Timestamp, pos: np.ndarray, points: list[Point3],
+               ) -> list[SceneEntity]:
         """As FrameLogger._graph: plain links, the escape region, formation edges, broken."""
         s, n = self.scene, self.scene.n
         i, j, d = close_pairs_with_distance(pos, s.sensing_radius)
         escape = d > s.sensing_radius - s.connectivity_buffer
         formation = np.isin(i * n + j, self.formation_codes)
-
-        def segments(a: np.ndarray, b: np.ndarray, keep: np.ndarray) -> np.ndarray:
-            return np.stack([pos[a[keep]], pos[b[keep]]], axis=1)
-
-        graph = [("links", LINK, 0.024, segments(i, j, ~formation & ~escape)),
-                 ("escape", ESCAPE, 0.03, segments(i, j, escape))]
+        pairs = np.stack([i, j], axis=1)
+        graph = [("links", LINK, 0.024, pairs[~formation & ~escape]),
+                 ("escape", ESCAPE, 0.03, pairs[escape])]
         if len(s.edges):
             a, b = s.edges[:, 0], s.edges[:, 1]
-            graph += [("formation", FORMATION, 0.06, segments(i, j, formation & ~escape)),
+            graph += [("formation", FORMATION, 0.06, pairs[formation & ~escape]),
                       ("broken", BROKEN, 0.06,
-                       segments(a, b, norms(pos[b] - pos[a]) > s.sensing_radius))]
+                       s.edges[norms(pos[b] - pos[a]) > s.sensing_radius])]
         return [_entity(f"{MAP}/graph/{name}", when, lines=[
-            _line(LinePrimitiveLineType.LineList, seg, color(rgb), thickness, Z_GRAPH)])
-            for name, rgb, thickness, seg in graph]
+            _indexed(points, edges, color(rgb), thickness, Z_GRAPH)])
+            for name, rgb, thickness, edges in graph]
 
     def trails(self, ns: int, trails: Trails) -> SceneUpdate:
         points = trails.points
