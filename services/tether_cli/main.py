@@ -129,8 +129,10 @@ MODULE_COMMANDS: dict[str, ModuleCommand] = {
     "agents": ModuleCommand("an agent host: many agents in one process (started by tether run)",
                             "tether_agent.cli", "add_host_arguments", "host_main"),
     "recorder": ModuleCommand("record a run to Rerun: DIR/recording.rrd and live viewers "
-                              "(started by tether run)", "tether_recorder.cli"),
-    "view": ModuleCommand("open a run's recording in the Rerun viewer (or the web viewer)",
+                              "(Rerun's, or Foxglove's over WebSocket; started by tether run)",
+                              "tether_recorder.cli"),
+    "view": ModuleCommand("open a run's recording in the Rerun viewer (or the web viewer), "
+                          "or serve a finished run to Foxglove (--foxglove)",
                           "tether_recorder.view"),
     "plot": ModuleCommand("write the paper's figures of a run as PNG files",
                           "tether_figures.cli", "add_plot_arguments", "plot_main"),

@@ -43,6 +43,10 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"tether recorder: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.from_run is not None and viewer.foxglove:
+        print("tether recorder: --viewer foxglove streams a live run; a finished one is "
+              f"served by `tether view {args.from_run} --foxglove`", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.from_run is not None:
         from tether_recorder.offline import record_run_dir
 

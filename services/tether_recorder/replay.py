@@ -24,15 +24,20 @@ REPLAY_BATCH = 100
 def recorded_states(run: StoredRun) -> Iterator[StateMsg]:
     """StateMsg k for every stored tick, as the world would have published it."""
     ids = list(run.agent_ids)
-    pose, control, phi, t = run.pose, run.control, run.phi, run.t
     columns = {k: v.tolist() for k, v in run.series.items()}
     for k in range(run.states):
-        metrics = {key: v if math.isfinite(v := column[k]) else None
-                   for key, column in columns.items()}
-        yield StateMsg.model_construct(
-            tick=k, t=float(t[k]), agent_ids=ids, pose=pose[k].tolist(),
-            control=control[k - 1].tolist() if k else [],
-            phi=phi[k - 1].tolist() if k else [], metrics=metrics)
+        yield recorded_state(run, k, ids, columns)
+
+
+def recorded_state(run: StoredRun, k: int, ids: list[str],
+                   columns: dict[str, list[float]]) -> StateMsg:
+    """StateMsg k (``columns``: the run's series as lists, read once by the caller)."""
+    metrics = {key: v if math.isfinite(v := column[k]) else None
+               for key, column in columns.items()}
+    return StateMsg.model_construct(
+        tick=k, t=float(run.t[k]), agent_ids=ids, pose=run.pose[k].tolist(),
+        control=run.control[k - 1].tolist() if k else [],
+        phi=run.phi[k - 1].tolist() if k else [], metrics=metrics)
 
 
 def recorded_events(run: StoredRun) -> Iterator[EventMsg]:

@@ -1,4 +1,5 @@
-"""`tether view DIR`: open a finished run's recording in the Rerun viewer.
+"""`tether view DIR`: open a finished run's recording in the Rerun viewer (or, with
+``--foxglove``, serve the run's data to the Foxglove app: tether_recorder.foxglove.playback).
 
 The native viewer (``rerun DIR/recording.rrd``, the venv's ``rerun``) needs a
 display and a GPU (or software GL). Where it cannot open, this says so and

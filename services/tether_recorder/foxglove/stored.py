@@ -6,12 +6,11 @@ a finished run read it; the live server gets the same from the recorder.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tether_recorder.replay import recorded_events
+from tether_recorder.replay import recorded_events, recorded_state
 from tether_schemas.wire import EventMsg, StateMsg
 from tether_world.messagelog import LOG_NAME as MESSAGES_NAME
 from tether_world.messagelog import RecordedMessages, read_messages
@@ -39,14 +38,8 @@ class StoredTimeline:
             self.events.setdefault(min(event.tick, last), []).append(event)
 
     def state(self, k: int) -> StateMsg:
-        """StateMsg k, as the world published it (tether_recorder.replay.recorded_states)."""
-        run = self.run
-        metrics = {key: v if math.isfinite(v := column[k]) else None
-                   for key, column in self.columns.items()}
-        return StateMsg.model_construct(
-            tick=k, t=float(run.t[k]), agent_ids=self.ids, pose=run.pose[k].tolist(),
-            control=run.control[k - 1].tolist() if k else [],
-            phi=run.phi[k - 1].tolist() if k else [], metrics=metrics)
+        """StateMsg k, as the world published it."""
+        return recorded_state(self.run, k, self.ids, self.columns)
 
     def links(self, k: int) -> np.ndarray | None:
         """(E, 2) agent indices, sender first: the messages delivered into the readings of
