@@ -249,3 +249,23 @@ def test_network_parameters_are_campaign_grid_paths() -> None:
     assert {d["network"]["comm_radius"] for d in docs} == {1.0, 3.0}
     _, problems = check_cells(doc, cells({"network.comm_radius": [-1.0]}), 0, "c.yaml")
     assert problems and "network.comm_radius" in problems[0]
+
+
+def test_the_state_the_world_publishes_names_the_links_of_its_readings() -> None:
+    from tether_orchestrator.inprocess import LocalAgents
+    from tether_schemas.wire import StateMsg
+    from tether_world.lockstep import LockStep
+    from tether_world.service import state_message
+    from tether_world.simulation import Simulation
+
+    scenario = parse_scenario(chatty(1.0))
+    sim = Simulation(scenario)
+    published: list[dict[str, Any]] = []
+    lockstep = LockStep(sim, LocalAgents(scenario), lambda e: None,
+                        on_state=lambda s: published.append(state_message(s)))
+    lockstep.run()
+    assert "links" not in published[0]  # state 0: nobody has said anything yet
+    pose = sim.trajectory()["pose"]
+    for k in range(1, len(published) - 1):
+        state = StateMsg.model_validate(published[k])
+        assert {(r, s) for s, r in state.links} == in_range(pose[k - 1], 2.0), k

@@ -174,6 +174,10 @@ class StateMsg(BaseModel):
     phi: list[Annotated[float, Field(allow_inf_nan=True)]] = Field(
         description="phi_i reported with those commands (NaN if none).")
     metrics: dict[str, float | None] = Field(description="The per-tick metrics of state k.")
+    links: list[tuple[int, int]] = Field(
+        default_factory=list, max_length=10_000_000,
+        description="The neighbour messages in the readings of state k, as [sender, "
+        "recipient] scenario indices (absent when there are none).")
 
 
 class EventMsg(BaseModel):

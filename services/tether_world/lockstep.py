@@ -172,6 +172,7 @@ class LockStep:
         self.last = control
         sim.advance(control, phi)
         self.mail = None
+        sim.links = None
         if not sim.done:
             self._hand_out()  # the agents work on k+1 while we measure it
         sim.message_counts = self.router.counts()
@@ -213,6 +214,7 @@ class LockStep:
         self.mail = mail = self.router.mail(sim.tick, faults.no_reading)
         if len(mail):
             readings = with_mail(readings, mail, sim.agent_ids)
+            sim.links = (mail.sender, mail.recipient)
             if self.rundir is not None:
                 self.rundir.log_mail(sim.tick, mail)
         self.agents.send(readings, faults)

@@ -58,7 +58,7 @@ def _state_fields(sim: Simulation) -> dict[str, Any]:
     rows = sim.series.rows
     metrics = {k: (v[-1] if math.isfinite(v[-1]) else None) for k, v in rows.items()}
     empty = np.zeros(0)
-    return {
+    fields: dict[str, Any] = {
         "kind": "state",
         "tick": sim.tick,
         "t": sim.t,
@@ -68,6 +68,9 @@ def _state_fields(sim: Simulation) -> dict[str, Any]:
         "phi": sim.phis[-1] if sim.phis else empty,
         "metrics": metrics,
     }
+    if sim.links is not None:
+        fields["links"] = np.stack(sim.links, axis=1).tolist()
+    return fields
 
 
 class World:

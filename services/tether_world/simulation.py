@@ -93,6 +93,9 @@ class Simulation:
         # Sent, delivered and dropped neighbour messages of the next state's row (set by
         # the lock-step loop, which routes them).
         self.message_counts = (0.0, 0.0, 0.0)
+        # The neighbour messages in the current state's readings: (sender, recipient) arrays,
+        # for whoever shows the state (the world publishes them with it).
+        self.links: tuple[np.ndarray, np.ndarray] | None = None
         self.graph = GraphMetrics(self.n)
         self._scan()
         self.watched = self._watched_edges()
