@@ -66,3 +66,18 @@ def test_distributed_messages_equal_the_inprocess_run(
     out = run_document(doc, tmp_path, *flags)
     assert_same_trajectory(out, doc)
     same_messages(out, reference)
+
+
+@pytest.mark.parametrize("flags", [(), ("--inprocess",)], ids=["live", "offline"])
+def test_the_recording_draws_the_links_and_plots_the_counts(
+        tmp_path: Path, flags: tuple[str, ...]) -> None:
+    from rrdkit import ticks_by_entity
+
+    doc = talkative()
+    doc["time"]["duration"] = 1.0
+    out = run_document(doc, tmp_path, *flags)
+    ticks = ticks_by_entity(out / "recording.rrd")
+    delivered = set(read_messages(out).deliveries)
+    assert ticks["/world/map/messages"] >= delivered and delivered  # each tick with links
+    for series in ("sent", "delivered", "dropped"):
+        assert len(ticks[f"/metrics/messages/{series}"]) == 11

@@ -23,6 +23,7 @@ def default_blueprint(scene: Scene) -> Any:
         rrb.TimeSeriesView(origin="/metrics/distance", name="minimum distances (m)"),
         rrb.TimeSeriesView(origin="/metrics/phi", name="φ_i per agent",
                            plot_legend=rrb.PlotLegend(visible=scene.n <= 8)),
+        rrb.TimeSeriesView(origin="/metrics/messages", name="neighbour messages per tick"),
     ]
     return rrb.Blueprint(
         rrb.Horizontal(

@@ -27,6 +27,7 @@ from tether_recorder.scene import (
     FORMATION,
     LINK,
     MAP,
+    MESSAGE,
     METRIC_KEYS,
     SENSING,
     SERIES,
@@ -102,6 +103,7 @@ class FrameLogger:
         self.circle_segments = 32 if n <= 200 else 16
         self.ticks_logged = 0
         self.skipped = 0  # states whose agents differ from the scenario's
+        self.had_links = False  # whether the last state had message links (to clear them)
         self._log_styles()
 
     def _log_styles(self) -> None:
@@ -125,6 +127,8 @@ class FrameLogger:
         for name, color, radius in graph:
             rec.log(f"{MAP}/graph/{name}", rr.LineStrips2D.from_fields(
                 radii=radius, colors=color, draw_order=10.0), static=True)
+        rec.log(f"{MAP}/messages", rr.LineStrips2D.from_fields(
+            radii=0.02, colors=(*MESSAGE, 160), draw_order=12.0), static=True)
         if scene.shape is None:
             return
         rec.log(f"{MAP}/desired", rr.Points2D.from_fields(
@@ -167,6 +171,11 @@ class FrameLogger:
         if msg.tick % self.trail_every == 0 or msg.tick >= scene.ticks or not len(self.trail):
             frame.strips["trails"] = self._trails(pos32)
         self._graph(frame, pos)
+        if msg.links or self.had_links:  # (an empty list clears the last tick's)
+            links = np.asarray(msg.links, dtype=np.intp).reshape(-1, 2)
+            frame.strips["messages"] = np.stack([pos32[links[:, 0]], pos32[links[:, 1]]],
+                                                axis=1)
+            self.had_links = bool(msg.links)
         if scene.shape is not None:
             ghost = (scene.shape - scene.shape.mean(axis=0) + pos.mean(axis=0)).astype(np.float32)
             a, b = scene.edges[:, 0], scene.edges[:, 1]

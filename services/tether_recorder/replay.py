@@ -22,17 +22,23 @@ REPLAY_BATCH = 100
 
 
 def recorded_states(run: StoredRun) -> Iterator[StateMsg]:
-    """StateMsg k for every stored tick, as the world would have published it."""
+    """StateMsg k for every stored tick, as the world would have published it (with the
+    links of its messages, from messages.log)."""
+    from tether_world.messagelog import read_messages
+
     ids = list(run.agent_ids)
     pose, control, phi, t = run.pose, run.control, run.phi, run.t
     columns = {k: v.tolist() for k, v in run.series.items()}
+    delivered = read_messages(run.path).deliveries
     for k in range(run.states):
         metrics = {key: v if math.isfinite(v := column[k]) else None
                    for key, column in columns.items()}
+        recipient, sender, _ = delivered.get(k, ([], [], []))
         yield StateMsg.model_construct(
             tick=k, t=float(t[k]), agent_ids=ids, pose=pose[k].tolist(),
             control=control[k - 1].tolist() if k else [],
-            phi=phi[k - 1].tolist() if k else [], metrics=metrics)
+            phi=phi[k - 1].tolist() if k else [], metrics=metrics,
+            links=list(zip(sender, recipient, strict=True)))
 
 
 def recorded_events(run: StoredRun) -> Iterator[EventMsg]:

@@ -176,10 +176,16 @@ SERIES: tuple[tuple[str, str, tuple[int, int, int]], ...] = (
     ("metrics/distance/min_obstacle", "min obstacle distance", (140, 20, 20)),
     ("metrics/distance/min_boundary", "min boundary distance", (120, 120, 120)),
     ("metrics/edges_broken", "edges broken", (214, 39, 40)),
+    ("metrics/messages/sent", "messages sent", (31, 119, 180)),
+    ("metrics/messages/delivered", "messages delivered", (44, 160, 44)),
+    ("metrics/messages/dropped", "messages dropped", (214, 39, 40)),
 )
 # StateMsg.metrics key of each series, in SERIES order.
 METRIC_KEYS = ("fiedler", "connected", "error", "heading_error", "min_pair_distance",
-               "min_obstacle_distance", "min_boundary_distance", "edges_broken")
+               "min_obstacle_distance", "min_boundary_distance", "edges_broken",
+               "messages_sent", "messages_delivered", "messages_dropped")
+# The links a neighbour message crossed, drawn with the state whose readings it reached.
+MESSAGE = (255, 170, 0)
 
 
 def _palette(n: int) -> np.ndarray:
