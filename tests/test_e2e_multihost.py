@@ -84,7 +84,7 @@ def test_services_started_by_hand_on_four_hosts(lab: Lab, tmp_path: Path) -> Non
     wait_until(lambda: "attach viewers" in (logs / "recorder.log").read_text(), 60,
                "the recorder's gRPC server")
     viewer = lab.start("view", [RERUN, "--port", "9877", "--save", str(tmp_path / "recv.rrd"),
-                                f"rerun+http://{a['sim']}:9876/proxy"], logs / "viewer.log")
+                                f"rerun+http://{a['sim']}:9876/relay"], logs / "viewer.log")
     report = tmp_path / "ctl"
     driver = subprocess.run(
         lab.argv("ctl", PY, "-m", "tether_cli.main", "run", scenario, "--attach", "--run", run_id,

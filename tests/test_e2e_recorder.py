@@ -89,7 +89,7 @@ def test_distributed_uf_run_leaves_a_complete_verified_recording(tmp_path: Path)
 def test_serve_mode_a_second_process_attaches_and_receives(
         tmp_path: Path, receivers: list[subprocess.Popen[bytes]]) -> None:
     port = free_port()
-    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    url = f"rerun+http://127.0.0.1:{port}/relay"
     out = tmp_path / "run"
     run = subprocess.Popen(
         [sys.executable, "-m", "tether_cli.main", "run", str(small(tmp_path, 3.0, realtime=1.0)),
@@ -127,7 +127,7 @@ def test_connect_mode_streams_into_a_running_viewer(
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     wait_until(lambda: listening(port), 30.0, "the receiving viewer to listen")
     result = tether("run", str(small(tmp_path)), "--out", str(tmp_path / "run"), "-q",
-                    "--connect-viewer", f"rerun+http://127.0.0.1:{port}/proxy")
+                    "--connect-viewer", f"rerun+http://127.0.0.1:{port}/relay")
     assert result.returncode == 0, result.stderr
     wait_until(lambda: pushed_ticks(received) == set(range(21)), 30.0, "every tick at the viewer")
     receivers[0].send_signal(signal.SIGINT)
@@ -143,7 +143,7 @@ def test_unavailable_viewers_warn_and_the_run_still_records(tmp_path: Path) -> N
     assert "DISPLAY" in spawn.stderr and "--viewer web" in spawn.stderr
     assert verify(tmp_path / "spawn" / "recording.rrd").returncode == 0
     dead = tether("run", str(small(tmp_path)), "--out", str(tmp_path / "dead"), "-q",
-                  "--connect-viewer", f"rerun+http://127.0.0.1:{free_port()}/proxy")
+                  "--connect-viewer", f"rerun+http://127.0.0.1:{free_port()}/relay")
     assert dead.returncode == 0, dead.stderr
     assert "no viewer answers at" in dead.stderr
     assert verify(tmp_path / "dead" / "recording.rrd").returncode == 0

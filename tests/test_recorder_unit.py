@@ -16,6 +16,7 @@ import yaml
 from rrdkit import recordings, static_entities, ticks_by_entity, verify
 from tether_bus.codec import decode, pack
 from tether_orchestrator.inprocess import run_inprocess
+from tether_orchestrator.starters import free_port
 from tether_recorder import service
 from tether_recorder.catchup import CatchUp
 from tether_recorder.frames import FrameLogger, describe, strips_arrow
@@ -154,6 +155,29 @@ def test_offline_recording_of_a_run_directory(uf_run: Path) -> None:
     assert ticks_by_entity(rrd)["/events"] == {0, 50}  # run_start and run_stop
 
 
+@pytest.mark.parametrize("mode", ["serve", "web"])
+def test_a_port_taken_after_the_check_falls_back_to_the_file(
+        uf_run: Path, tmp_path: Path, mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Another process binds the port between the check and Rerun's bind (the check is
+    made to pass here): rerun raises RuntimeError, and the recording still goes whole to
+    the file."""
+    from tether_recorder import viewer
+
+    monkeypatch.setattr(viewer, "port_free", lambda *_: True)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        other = free_port()
+        grpc, web = (port, other) if mode == "serve" else (other, port)
+        options = ViewerOptions(mode=mode, port=grpc, web_port=web)
+        said: list[str] = []
+        rrd = record_run_dir(uf_run, tmp_path / "fallback.rrd", options, said.append)
+    assert any(f"viewer mode {mode!r} unavailable" in x and "in use" in x for x in said), said
+    assert verify(rrd).returncode == 0
+    assert ticks_by_entity(rrd)["/world/map/agents"] == set(range(51))
+
+
 def test_strips_arrow_equals_rerun_s_own_conversion() -> None:
     from rerun.components import LineStrip2DBatch
 
@@ -282,7 +306,7 @@ def viewer_args(*argv: str) -> ViewerOptions:
 
 def test_viewer_options() -> None:
     assert viewer_args().mode == "none"
-    url = "rerun+http://127.0.0.1:9999/proxy"
+    url = "rerun+http://127.0.0.1:9999/relay"
     connect = viewer_args("--connect-viewer", url)
     assert connect.mode == "connect" and connect.url == url
     assert viewer_args(*connect.argv()) == connect
@@ -294,7 +318,7 @@ def test_viewer_options() -> None:
         viewer_args("--viewer", "serve", "--connect-viewer", url)
     web = viewer_args("--viewer", "web", "--viewer-port", "19876", "--web-port", "19090")
     assert web.announce() == ("Rerun web viewer: http://127.0.0.1:19090/"
-                              "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A19876%2Fproxy")
+                              "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A19876%2Frelay")
 
 
 def test_a_busy_port_is_an_error_when_asked_for_and_avoided_by_default() -> None:

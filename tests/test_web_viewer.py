@@ -67,7 +67,7 @@ def test_live_web_viewer_paints_the_run_in_headless_chromium(tmp_path: Path) -> 
                    "the web viewer's HTTP server")
         assert run.poll() is None, run.communicate()[1]
         url = (f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}"
-               "%2Fproxy")
+               "%2Frelay")
         shot = screenshot(url, ARTIFACTS / "web-viewer.png", timeout=150.0, settle=2.0)
     finally:
         run.send_signal(signal.SIGINT)  # ends the linger; the recorder closes its file

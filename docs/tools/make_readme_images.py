@@ -56,7 +56,7 @@ def screenshot(run: Path, out: Path) -> None:
          str(web), "--viewer-port", str(grpc)], cwd=ROOT, stdout=subprocess.DEVNULL)
     try:
         wait_http(f"http://127.0.0.1:{web}/", 60.0)
-        url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
+        url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Frelay"
         shot = shoot(url, out, timeout=240.0, settle=4.0, size=(1400, 860))
         print(f"{out}: pixel std {shot.std:.3f} after {shot.seconds:.0f} s")
     finally:

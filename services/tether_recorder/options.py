@@ -49,13 +49,13 @@ class ViewerOptions:
         mode = mode or "none"
         if mode == "connect" and url is None:
             raise ValueError("--viewer connect needs --connect-viewer URL "
-                             "(e.g. rerun+http://127.0.0.1:9876/proxy)")
+                             "(e.g. rerun+http://127.0.0.1:9876/relay)")
         if args.linger < 0:
             raise ValueError(f"--linger: expected seconds >= 0, got {args.linger:g}")
         serving = mode in ("serve", "web")
         port = _port("--viewer-port", args.viewer_port, DEFAULT_GRPC_PORT, args.viewer_bind,
                      serving)
-        web_port = _port("--web-port", args.web_port, DEFAULT_WEB_PORT, "0.0.0.0",
+        web_port = _port("--web-port", args.web_port, DEFAULT_WEB_PORT, args.viewer_bind,
                          mode == "web")
         return cls(mode, url, args.viewer_bind, port, web_port, args.linger)
 
@@ -72,7 +72,7 @@ class ViewerOptions:
     def grpc_url(self) -> str:
         """The URL viewers attach to in serve/web mode."""
         host = "127.0.0.1" if self.bind in ("0.0.0.0", "::") else self.bind
-        return f"rerun+http://{host}:{self.port}/proxy"
+        return f"rerun+http://{host}:{self.port}/relay"
 
     @property
     def web_url(self) -> str:
@@ -108,26 +108,26 @@ def add_viewer_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--viewer", choices=MODES, default=None, help=MODE_HELP)
     group.add_argument("--connect-viewer", metavar="URL", default=None,
                        help="gRPC URL of a running viewer (implies --viewer connect), "
-                            "e.g. rerun+http://127.0.0.1:9876/proxy")
+                            "e.g. rerun+http://127.0.0.1:9876/relay")
     group.add_argument("--viewer-port", type=int, default=None, metavar="PORT",
                        help=f"gRPC port for serve, web and spawn (default {DEFAULT_GRPC_PORT}, "
                             "or a free one if that is taken)")
     group.add_argument("--web-port", type=int, default=None, metavar="PORT",
                        help=f"HTTP port of the web viewer (default {DEFAULT_WEB_PORT}, or a "
-                            "free one; Rerun binds it on every interface)")
+                            "free one; bound on --viewer-bind)")
     group.add_argument("--viewer-bind", default="127.0.0.1", metavar="ADDR",
-                       help="address the gRPC server binds (default 127.0.0.1; "
-                            "0.0.0.0 lets other machines attach)")
+                       help="address the gRPC server and the web viewer bind (default "
+                            "127.0.0.1; 0.0.0.0 lets other machines attach)")
     group.add_argument("--linger", type=float, default=0.0, metavar="S",
                        help="serve/web: keep serving S seconds after the run so that late "
                             "viewers still get all of it (default 0; Ctrl-C ends it)")
 
 
 def check_grpc_url(url: str) -> tuple[str, int]:
-    """(host, port) of a viewer URL like rerun+http://HOST:PORT/proxy; ValueError if not one."""
+    """(host, port) of a viewer URL like rerun+http://HOST:PORT/relay; ValueError if not one."""
     parsed = urllib.parse.urlparse(url)
     if parsed.scheme not in ("rerun", "rerun+http", "rerun+https") or not parsed.hostname:
-        raise ValueError(f"not a Rerun gRPC URL: {url!r} (expected rerun+http://HOST:PORT/proxy)")
+        raise ValueError(f"not a Rerun gRPC URL: {url!r} (expected rerun+http://HOST:PORT/relay)")
     try:
         port = parsed.port or DEFAULT_GRPC_PORT
     except ValueError:

@@ -92,7 +92,7 @@ def _native(rerun: str, rrd: Path) -> int:
 def _serve_web(rerun: str, rrd: Path, args: argparse.Namespace) -> int:
     """`rerun --serve-web FILE`: the file over gRPC, the web viewer over HTTP."""
     grpc = f"rerun+http://{'127.0.0.1' if args.bind in ('0.0.0.0', '::') else args.bind}:" \
-           f"{args.viewer_port}/proxy"
+           f"{args.viewer_port}/relay"
     url = f"http://127.0.0.1:{args.web_port}/?url={urllib.parse.quote(grpc, safe='')}"
     print(f"Rerun web viewer for {rrd}:\n  {url}\n(Ctrl-C stops it)", flush=True)
     from tether_bus.process import exit_on_sigterm

@@ -3,16 +3,17 @@
 Every mode writes the file (a FileSink); the modes add one sink:
 
 - ``none``: nothing else;
-- ``serve``: a gRPC server in this process (GrpcServerSink); it buffers the
-  recording, so viewers attaching late still get it from the start;
-- ``web``: the same server plus Rerun's web viewer over HTTP;
+- ``serve``: a Rerun Relay (a gRPC server) in this process (RelayServerSink); it
+  buffers the recording, so viewers attaching late still get it from the start;
+- ``web``: the same relay plus Rerun's web viewer over HTTP, both on ``--viewer-bind``;
 - ``connect``: push to a viewer that is already running (GrpcSink);
 - ``spawn``: start a native viewer (``rerun --port P``), then push to it.
 
 A viewer that cannot be reached or started is a warning, not a failure: the
 recording still goes to the file, and the run goes on. The reachability checks
-come first because Rerun itself would block 5 s on an unreachable GrpcSink and
-fail silently on a busy server port (/tmp/notes/rerun.md).
+come first because Rerun itself would block 5 s on an unreachable GrpcSink, and
+set_sinks raises on a server port that is taken (a port taken between the check
+and the bind is caught there too; docs/dev-notes/rerun-0.47.md).
 """
 
 from __future__ import annotations
@@ -90,22 +91,23 @@ def open_sinks(rec: Any, rrd: Path, options: ViewerOptions, log_dir: Path | None
     import rerun as rr
 
     rrd.parent.mkdir(parents=True, exist_ok=True)
-    file_sink = rr.FileSink(str(rrd))
     sinks = Sinks(rec, rrd, options, options.mode)
     try:
         extra = _viewer_sink(options, log_dir or rrd.parent)
-    except ViewerUnavailable as exc:
+        if options.mode == "web":  # HTTP only, no sink: first, so that its failure costs nothing
+            rr.serve_web_viewer(bind_ip=options.bind, web_port=options.web_port,
+                                open_browser=False, connect_to=options.grpc_url)
+        if extra is not None:
+            rec.set_sinks(rr.FileSink(str(rrd)), extra)
+    # RuntimeError: a port taken since the check (rerun raises when it cannot listen; the
+    # stream keeps what it buffered for the next set_sinks).
+    except (ViewerUnavailable, RuntimeError) as exc:
         sinks.mode = "none"
         sinks.messages.append(f"recorder: viewer mode {options.mode!r} unavailable: {exc}. "
                               f"Recording to {rrd} only.")
         extra = None
     if extra is None:
-        rec.set_sinks(file_sink)
-    else:
-        rec.set_sinks(file_sink, extra)
-    if sinks.mode == "web":
-        rr.serve_web_viewer(web_port=options.web_port, open_browser=False,
-                            connect_to=options.grpc_url)
+        rec.set_sinks(rr.FileSink(str(rrd)))
     announce = options.announce() if sinks.mode == options.mode else None
     if announce:
         sinks.messages.append(announce)
@@ -122,10 +124,10 @@ def _viewer_sink(options: ViewerOptions, log_dir: Path) -> Any:
         if not port_free(options.bind, options.port):
             raise ViewerUnavailable(f"gRPC port {options.port} on {options.bind} is in use "
                                     "(choose another with --viewer-port)")
-        if mode == "web" and not port_free("0.0.0.0", options.web_port):
-            raise ViewerUnavailable(f"web port {options.web_port} is in use "
+        if mode == "web" and not port_free(options.bind, options.web_port):
+            raise ViewerUnavailable(f"web port {options.web_port} on {options.bind} is in use "
                                     "(choose another with --web-port)")
-        return rr.GrpcServerSink(bind_ip=options.bind, port=options.port)
+        return rr.RelayServerSink(bind_ip=options.bind, port=options.port)
     if mode == "connect":
         assert options.url is not None
         host, port = check_grpc_url(options.url)
@@ -143,7 +145,7 @@ def spawn_viewer(port: int, log_dir: Path, timeout: float = 15.0) -> str:
     The viewer runs in its own session and outlives the run: it is the user's
     window. Without a display it exits at once; the error names why.
     """
-    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    url = f"rerun+http://127.0.0.1:{port}/relay"
     if reachable("127.0.0.1", port, timeout=0.5):
         return url
     log_dir.mkdir(parents=True, exist_ok=True)
