@@ -4,9 +4,9 @@ comes back, and no process's resident memory grows beyond what it must keep.
 
 The world keeps no per-tick history in memory (its tick log on disk is the
 history; trajectory.npz is written from it at the end), so its RSS must stay
-flat like the agents'. The recorder's RSS grows slowly with the ticks it logs
-(inside the Rerun SDK: its Python heap stays flat; docs/results.md, Faults): it
-is held to a measured bound, RECORDER_SLACK_MB, until that is understood.
+flat like the agents'. The recorder's RSS grows with the chunks it writes: Rerun's
+FileSink keeps each chunk's metadata in memory for the footer (docs/results.md,
+Faults). It is held to a measured bound, RECORDER_SLACK_MB.
 The RSS samples are kept in the test's tmp dir (rss.json) and summarised on
 stdout (`pytest -s`). About 2 min here (1.5 min of it the run).
 """
@@ -39,10 +39,11 @@ DT = 0.1
 SAMPLE_S = 2.0
 TIMEOUT_S = 420.0
 SLACK_MB = 15.0  # RSS growth allowed beyond what a process must keep
-# The recorder's growth between the two windows, measured: +7 to +28 MB over 5 runs
-# (docs/results.md), +23.6 MB (2.3 KB/tick) in the run that set this bound. 40 MB is
-# the worst of them with ~40 % margin: about 4 KB/tick over the ~10,000 ticks between
-# the windows, so it catches a backlog or a fast leak, not a leak of ~1 KB/tick.
+# The recorder's growth between the two windows, measured: +7 to +28 MB over 5 runs on a
+# quiet box; +26 to +34 MB over 5 runs at load 11-18 (rerun-sdk 0.41 and 0.47 alike;
+# +4 MB without the file's footer; docs/results.md). It follows the number of chunks,
+# which follows wall time, so it grows with load. 40 MB is about 4 KB/tick over the
+# ~10,000 ticks between the windows: it catches a backlog or a fast leak.
 RECORDER_SLACK_MB = 40.0
 KILLS, STALLS = 6, 4
 
