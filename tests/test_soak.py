@@ -40,8 +40,8 @@ SAMPLE_S = 2.0
 TIMEOUT_S = 420.0
 SLACK_MB = 15.0  # RSS growth allowed beyond what a process must keep
 # The recorder's growth between the two windows, measured: +7 to +28 MB over 5 runs on a
-# quiet box; +26 to +34 MB over 5 runs at load 11-18 (rerun-sdk 0.41 and 0.47 alike;
-# +4 MB without the file's footer; docs/results.md). It follows the number of chunks,
+# quiet box; +26 to +34 MB over 6 runs at load 11-18 (rerun-sdk 0.41 and 0.47 alike;
+# +4 to +7 MB without the file's footer; docs/results.md). It follows the number of chunks,
 # which follows wall time, so it grows with load. 40 MB is about 4 KB/tick over the
 # ~10,000 ticks between the windows: it catches a backlog or a fast leak.
 RECORDER_SLACK_MB = 40.0
