@@ -11,8 +11,9 @@ the scalar law, each agent's operations happen in the scalar law's order:
   product as exactly (1, 0, 0), which leaves prefix and suffix products
   unchanged and adds +0.0 to gradient sums that are never -0.0 (they start at
   +0.0, and a sum of doubles is -0.0 only if every term is);
-* powers go through Python's float ``**`` (C ``pow``), as in the scalar law,
-  since numpy's SIMD ``power`` may round differently.
+* powers are C ``pow``'s, as the scalar law's ``**`` gives them
+  (tether_core.powers: numpy's power where it agrees with pow bit for bit, the
+  element-wise ``**`` elsewhere).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 from tether_core.formation import FormationParams
 from tether_core.geometry import norms
+from tether_core.powers import power as _pow
 from tether_core.reading import BatchReading
 
 
@@ -196,10 +198,6 @@ def _product_with_gradient(value: np.ndarray, fx: np.ndarray, fy: np.ndarray,
         gy = gy + fy[:, c] * others
         suffix = suffix * value[:, c]
     return prefix[:, w], gx, gy
-
-
-def _pow(x: np.ndarray, y: float) -> np.ndarray:
-    return np.array([v**y for v in x.tolist()], dtype=np.float64)
 
 
 def _phi_and_gradient(gamma: np.ndarray, dgx: np.ndarray, dgy: np.ndarray, beta: np.ndarray,

@@ -35,10 +35,10 @@ from tether_core.formation_batch import (
     _connectivity,
     _distance_factor,
     _padded,
-    _pow,
     _product_with_gradient,
 )
 from tether_core.geometry import norms, wrap_angles
+from tether_core.powers import power as _pow
 from tether_core.reading import BatchReading
 from tether_core.rendezvous import _FOLLOWER_ARRIVAL, HeadingMemory, RendezvousParams
 
