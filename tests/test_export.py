@@ -22,7 +22,16 @@ from proctools import require_module
 from runkit import ROOT, tether
 from scenkit import paper
 from tether_core.sensing import close_pairs_with_distance
-from tether_recorder.scene import AGENT, BROKEN, ESCAPE, FORMATION, INFORMED, LINK, SENSING
+from tether_recorder.scene import (
+    AGENT,
+    BROKEN,
+    ESCAPE,
+    FORMATION,
+    INFORMED,
+    LINK,
+    MESSAGE,
+    SENSING,
+)
 
 # Skipped without them on a laptop; a failure under CI (proctools.require_module).
 pd = require_module("pandas")
@@ -255,7 +264,7 @@ def test_mcap_reads_back_with_foxglove_schemas_and_is_the_run(
         assert sorted(drawn) == sorted(zip(i.tolist(), j.tolist(), strict=True)), \
             f"tick {k}: every pair within R drawn once"
         assert ("world/map/agents/heading" in ent) == (scenario["task"]["kind"] == "rendezvous")
-        assert "world/map/graph/messages" not in ent  # no agent sent a message
+        assert "world/map/messages" not in ent  # no agent sent a message
     static = _entities(by_topic["/world/map/static"][0][1])
     assert "world/map/boundary" in static
     assert ("world/map/obstacles" in static) == bool(scenario["world"]["obstacles"])
@@ -282,7 +291,8 @@ def test_mcap_reads_back_with_foxglove_schemas_and_is_the_run(
 
 def test_mcap_draws_the_links_of_the_messages_delivered(tmp_path: Path) -> None:
     """flood_chain: each agent hears its neighbours' messages; state k's links are the
-    deliveries into its readings (messages.log), sender to recipient."""
+    deliveries into its readings (StateMsg.links, from messages.log), sender to recipient,
+    drawn while there are some (a state without clears the last ones)."""
     from tether_world.messagelog import read_messages
 
     out = tmp_path / "run"
@@ -295,10 +305,17 @@ def test_mcap_draws_the_links_of_the_messages_delivered(tmp_path: Path) -> None:
     deliveries = read_messages(out).deliveries
     scenes = [msg for topic, _, _, msg in messages if topic == "/world/map"]
     assert len(scenes) == len(pose) and deliveries
+    drawn = False
     for k, msg in enumerate(scenes):
-        (line,) = _entities(msg)["world/map/graph/messages"].lines
-        got = [(line.points[i].x, line.points[i].y) for i in line.indices]
         recipients, senders, _ = deliveries.get(k, ([], [], []))
+        entity = _entities(msg).get("world/map/messages")
+        assert (entity is not None) == bool(senders or drawn), f"tick {k}"
+        drawn = bool(senders)
+        if entity is None:
+            continue
+        (line,) = entity.lines
+        assert _color(line.color) == _rgba(MESSAGE, 160)
+        got = [(line.points[i].x, line.points[i].y) for i in line.indices]
         want = [tuple(pose[k, a, :2].tolist()) for s, r in zip(senders, recipients, strict=True)
                 for a in (s, r)]
         assert got == want, f"tick {k}"

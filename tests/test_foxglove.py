@@ -35,7 +35,7 @@ from proctools import kill_all, leftovers, wait_until
 from runkit import ROOT, tether
 from scenkit import paper
 from tether_orchestrator.starters import free_port
-from tether_recorder.foxglove.messages import METRICS_SCHEMA, Trails, state_links
+from tether_recorder.foxglove.messages import METRICS_SCHEMA, Trails
 from tether_recorder.foxglove.publisher import TOPIC_MAP, TOPIC_POSES, TOPIC_STATIC, TOPICS
 from tether_recorder.options import reachable
 
@@ -381,16 +381,6 @@ def test_trails_rewound_for_a_seek_are_the_trails_played_up_to_there() -> None:
         seeked = Trails(scene)  # type: ignore[arg-type]
         seeked.rewind(upto, lambda k: poses[k])
         assert np.array_equal(seeked.points, played.points), upto
-
-
-def test_links_are_read_from_a_state_that_carries_them() -> None:
-    ids = ("a", "b", "c")
-    assert state_links(SimpleNamespace(), ids) is None  # type: ignore[arg-type]
-    for links in ([[0, 2], [2, 1]], [["a", "c"], ["c", "b"]]):
-        got = state_links(SimpleNamespace(links=links), ids)  # type: ignore[arg-type]
-        assert got is not None and got.tolist() == [[0, 2], [2, 1]]
-    empty = state_links(SimpleNamespace(links=[]), ids)  # type: ignore[arg-type]
-    assert empty is not None and empty.shape == (0, 2)
 
 
 def test_a_live_server_nobody_watches_builds_no_message() -> None:

@@ -47,7 +47,7 @@ def write_mcap(run: RunData, out: Path) -> tuple[Path, int]:
                           media_type="application/json", data=run.scenario_json.encode())
             publisher.log_static()
             for k in range(timeline.ticks):
-                publisher.log_state(timeline.state(k), timeline.links(k))
+                publisher.log_state(timeline.state(k))
                 for event in timeline.events_at(k):
                     publisher.log_event(event)
         os.replace(tmp, out)

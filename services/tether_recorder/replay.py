@@ -22,22 +22,34 @@ REPLAY_BATCH = 100
 
 
 def recorded_states(run: StoredRun) -> Iterator[StateMsg]:
-    """StateMsg k for every stored tick, as the world would have published it."""
-    ids = list(run.agent_ids)
-    columns = {k: v.tolist() for k, v in run.series.items()}
+    """StateMsg k for every stored tick, as the world would have published it (with the
+    links of its messages, from messages.log)."""
+    at = RecordedStates(run)
     for k in range(run.states):
-        yield recorded_state(run, k, ids, columns)
+        yield at.state(k)
 
 
-def recorded_state(run: StoredRun, k: int, ids: list[str],
-                   columns: dict[str, list[float]]) -> StateMsg:
-    """StateMsg k (``columns``: the run's series as lists, read once by the caller)."""
-    metrics = {key: v if math.isfinite(v := column[k]) else None
-               for key, column in columns.items()}
-    return StateMsg.model_construct(
-        tick=k, t=float(run.t[k]), agent_ids=ids, pose=run.pose[k].tolist(),
-        control=run.control[k - 1].tolist() if k else [],
-        phi=run.phi[k - 1].tolist() if k else [], metrics=metrics)
+class RecordedStates:
+    """StateMsg k of a finished run, in any order (the Foxglove playback seeks)."""
+
+    def __init__(self, run: StoredRun) -> None:
+        from tether_world.messagelog import read_messages
+
+        self.run = run
+        self.ids = list(run.agent_ids)
+        self.columns = {k: v.tolist() for k, v in run.series.items()}
+        self.delivered = read_messages(run.path).deliveries
+
+    def state(self, k: int) -> StateMsg:
+        run = self.run
+        metrics = {key: v if math.isfinite(v := column[k]) else None
+                   for key, column in self.columns.items()}
+        recipient, sender, _ = self.delivered.get(k, ([], [], []))
+        return StateMsg.model_construct(
+            tick=k, t=float(run.t[k]), agent_ids=self.ids, pose=run.pose[k].tolist(),
+            control=run.control[k - 1].tolist() if k else [],
+            phi=run.phi[k - 1].tolist() if k else [], metrics=metrics,
+            links=list(zip(sender, recipient, strict=True)))
 
 
 def recorded_events(run: StoredRun) -> Iterator[EventMsg]:

@@ -27,7 +27,7 @@ from foxglove import Context
 from foxglove.websocket import Capability, ChannelView, Client, ServerListener
 
 from tether_core.errors import ViewerUnavailable
-from tether_recorder.foxglove.messages import nanoseconds, state_links
+from tether_recorder.foxglove.messages import nanoseconds
 from tether_recorder.foxglove.publisher import Publisher
 from tether_recorder.scene import Scene
 from tether_schemas.wire import EventMsg, StateMsg
@@ -98,7 +98,7 @@ class LiveServer:
             for state in msgs:
                 if tuple(state.agent_ids) != self.scene.agent_ids:
                     continue  # as FrameLogger: not this scenario's agents
-                self.publisher.log_state(state, state_links(state, self.scene.agent_ids))
+                self.publisher.log_state(state)
                 self.server.broadcast_time(nanoseconds(state.t))
                 self.ticks += 1
 

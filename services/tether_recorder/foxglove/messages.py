@@ -48,6 +48,7 @@ from tether_recorder.scene import (
     FORMATION,
     GOAL,
     LINK,
+    MESSAGE,
     OBSTACLE,
     SENSING,
     Scene,
@@ -57,8 +58,6 @@ from tether_schemas.wire import EventMsg, StateMsg
 
 FRAME = "world"
 MAP = "world/map"
-# The neighbour messages delivered into a state's readings: sender to recipient.
-MESSAGE = (23, 190, 207)
 LOG_LEVELS = {"DEBUG": LogLevel.Debug, "INFO": LogLevel.Info, "WARN": LogLevel.Warning,
               "WARNING": LogLevel.Warning, "ERROR": LogLevel.Error, "FATAL": LogLevel.Fatal}
 # Heights, so that the flat things are drawn in Rerun's order (sensing under the graph
@@ -211,8 +210,9 @@ class SceneMessages:
                             poses=[pose(x, y, 0.0, th) for x, y, th in xyt.tolist()])
 
     def map(self, ns: int, xyt: np.ndarray, links: np.ndarray | None = None) -> SceneUpdate:
-        """Agents, headings, sensing disks, the graph, the neighbour messages (when
-        ``links`` is given: (E, 2) agent indices, sender first) and the desired shape.
+        """Agents, headings, sensing disks, the graph, the links the neighbour messages
+        crossed to reach this state's readings (when ``links`` is given: (E, 2) agent
+        indices, sender first; empty clears the last ones) and the desired shape.
 
         Cheap for crowds: the agents' poses are built once and shared by their spheres and
         disks, and every line between agents indexes one list of the agents' points (its
@@ -239,8 +239,8 @@ class SceneMessages:
             for p in at]))
         entities.extend(self._graph(when, pos, points))
         if links is not None:
-            entities.append(_entity(f"{MAP}/graph/messages", when, lines=[_indexed(
-                points, links, color(MESSAGE), 0.02, Z_MESSAGES)]))
+            entities.append(_entity(f"{MAP}/messages", when, lines=[_indexed(
+                points, links, color(MESSAGE, 160), 0.04, Z_MESSAGES)]))
         if s.shape is not None:
             ghost = (s.shape - s.shape.mean(axis=0) + pos.mean(axis=0)).tolist()
             faint = color(FORMATION, 110)
@@ -303,15 +303,3 @@ def log(event: EventMsg, dt: float) -> tuple[int, Log]:
     ns = nanoseconds(event.t if event.t is not None else event.tick * dt)
     level = LOG_LEVELS.get(EVENT_LEVELS.get(event.kind, "INFO"), LogLevel.Info)
     return ns, Log(timestamp=stamp(ns), level=level, message=describe(event), name="tether")
-
-
-def state_links(state: StateMsg, agent_ids: tuple[str, ...]) -> np.ndarray | None:
-    """The neighbour-message links a state carries, as (E, 2) agent indices (sender first);
-    None while the world publishes none (StateMsg has no ``links`` field yet: a pair is
-    taken as two agent indices or two agent ids)."""
-    links = getattr(state, "links", None)
-    if links is None:
-        return None
-    index = {a: k for k, a in enumerate(agent_ids)}
-    pairs = [[index[p] if isinstance(p, str) else int(p) for p in pair] for pair in links]
-    return np.array(pairs, dtype=np.intp).reshape(-1, 2)

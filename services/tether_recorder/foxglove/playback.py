@@ -152,7 +152,7 @@ class Playback(ServerListener):
             return at.tick - 1, 0.0, None
 
     def _show(self, tick: int) -> None:
-        self.publisher.log_state(self.timeline.state(tick), self.timeline.links(tick))
+        self.publisher.log_state(self.timeline.state(tick))
         for event in self.timeline.events_at(tick):
             self.publisher.log_event(event)
         self.server.broadcast_time(self.times[tick])

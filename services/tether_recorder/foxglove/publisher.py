@@ -63,16 +63,21 @@ class Publisher:
         # The last state, its links and log time: what a new subscriber is sent.
         self.latest: tuple[StateMsg, np.ndarray | None, int] | None = None
         self.trails_at: int | None = None  # log time of the latest trail sample
+        self.had_links = False  # the last state's message links (a state without clears them)
 
     def log_static(self, ns: int = 0) -> None:
         if self.static.has_sinks():
             self.static.log(self.messages.static(ns), log_time=ns)
             self.count += 1
 
-    def log_state(self, state: StateMsg, links: np.ndarray | None = None) -> None:
-        """One state: its scene, trails (on a sample), poses and metrics."""
+    def log_state(self, state: StateMsg) -> None:
+        """One state: its scene (with the links of its messages, StateMsg.links, as the
+        Rerun view: drawn while there are some), trails (on a sample), poses and metrics."""
         ns = nanoseconds(state.t)
         xyt = np.asarray(state.pose, dtype=np.float64).reshape(-1, 3)
+        links = np.asarray(state.links, dtype=np.intp).reshape(-1, 2) \
+            if state.links or self.had_links else None
+        self.had_links = bool(state.links)
         self.latest = (state, links, ns)
         if self.trails.add(state.tick, xyt[:, :2]):
             self.trails_at = ns
