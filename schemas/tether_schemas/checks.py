@@ -18,6 +18,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from tether_core.errors import Problem
+from tether_core.plants import BUILT_IN
+from tether_plants.registry import KNOWN, Plant, PlantProblem
 
 from .faults import KillAgent, StallAgent
 from .scenario import MAX_TICK_AGENTS, FormationTask, FreeTask, RendezvousTask, Scenario
@@ -25,8 +27,10 @@ from .scenario import MAX_TICK_AGENTS, FormationTask, FreeTask, RendezvousTask, 
 Add = Callable[[Problem], None]
 
 _PLAIN_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-_TASK_DYNAMICS = {"formation": "single_integrator", "rendezvous": "unicycle"}
-_START_LENGTH = {"single_integrator": (2, "[x, y]"), "unicycle": (3, "[x, y, theta]")}
+# A task's need of its agents' plants: the paper's formation is of points, its rendezvous
+# of robots with a heading (the heading error is measured).
+_TASK_HEADING = {"formation": (False, "single_integrator"), "rendezvous": (True, "unicycle")}
+_START_FORM = {False: (2, "[x, y]"), True: (3, "[x, y, theta]")}
 
 
 def format_path(loc: Iterable[str | int]) -> str:
@@ -55,13 +59,14 @@ def check_scenario(s: Scenario) -> list[Problem]:
     """Every cross-field problem of `s`, section by section; [] when the scenario can run."""
     problems: list[Problem] = []
     add = problems.append
-    index = _check_agents(s, add)
+    plants = _check_plants(s, add)
+    index = _check_agents(s, plants, add)
     _check_world(s, add)
     if isinstance(s.task, FormationTask):
         _check_formation(s, s.task, index, add)
     else:
         _check_rendezvous(s, s.task, index, add)
-    _check_starts(s, index, add)
+    _check_starts(s, plants, index, add)
     _check_placement(s, add)
     _check_faults(s, index, add)
     if s.time.ticks * len(s.agents) > MAX_TICK_AGENTS:
@@ -72,8 +77,56 @@ def check_scenario(s: Scenario) -> list[Problem]:
             "may hold; shorten the duration, enlarge dt or use fewer agents",
         ))
     # Section by section (time, world, task, agents, placement), in the schema's order.
-    order = {"time": 0, "world": 1, "task": 2, "agents": 3, "placement": 4}
+    order = {"time": 0, "world": 1, "task": 2, "plants": 3, "agents": 3, "placement": 4}
+    problems = list(dict.fromkeys(problems))  # a plants entry's problem once, not per agent
     problems.sort(key=lambda p: order.get(re.split(r"[.\[]", p.path)[0], 5))
+    return problems
+
+
+def _check_plants(s: Scenario, add: Add) -> dict[int, Plant]:
+    """Every agent's plant (tether_plants.registry): agent index -> plant, for the agents
+    whose plant loads; a problem for each that does not, at the spec's path."""
+    for name in s.plants:
+        if name in BUILT_IN or name in KNOWN:
+            add(Problem(format_path(("plants", name)),
+                        f"{name!r} is the name of a built-in plant; name this one otherwise"))
+    out: dict[int, Plant] = {}
+    for i, a in enumerate(s.agents):
+        d = a.dynamics
+        if isinstance(d, str) and d in s.plants:
+            where, whole = format_path(("plants", d)), False
+        else:
+            where, whole = f"agents[{i}].dynamics", isinstance(d, str)
+        try:
+            out[i] = s.plant(i)
+        except PlantProblem as exc:
+            for sub, message in exc.problems:
+                add(Problem(where if whole or not sub else f"{where}.{sub}", message))
+        except (TypeError, ValueError) as exc:  # params that are no JSON values
+            add(Problem(f"{where}.params", f"not JSON values: {exc}"))
+    return out
+
+
+def check_plant_resources(s: Scenario) -> list[Problem]:
+    """What the plants' resources lack (an FMU's file, its variables; Dynamics.check), at
+    each plant's path: for `tether validate` and before a run, not for every reader of a
+    scenario (agent processes, run directories). Expects a checked scenario."""
+    seen: dict[tuple[str, str, str | None], tuple[str, list[int]]] = {}
+    for i, a in enumerate(s.agents):
+        use, params, integrator = s.dynamics_of(i)
+        d = a.dynamics
+        where = (format_path(("plants", d)) if isinstance(d, str) and d in s.plants
+                 else f"agents[{i}].dynamics")
+        key = (use, json.dumps(params), integrator)
+        seen.setdefault(key, (where, []))[1].append(i)
+    problems: list[Problem] = []
+    for where, agents in seen.values():
+        model = s.plant(agents[0]).build()
+        try:
+            found = model.check(len(agents))
+        except Exception as exc:  # users' code
+            found = [f"{type(model).__name__}.check raised {type(exc).__name__}: {exc}"]
+        problems.extend(Problem(where, message) for message in found)
     return problems
 
 
@@ -100,10 +153,16 @@ def _check_faults(s: Scenario, index: dict[str, int], add: Add) -> None:
                                           f"(time.duration {duration:g} s)"))
 
 
-def _check_agents(s: Scenario, add: Add) -> dict[str, int]:
-    """Ids, dynamics and start lengths; returns id -> index of its first use."""
+def _label(s: Scenario, i: int) -> str:
+    """The name an agent's plant goes by in messages."""
+    d = s.agents[i].dynamics
+    return d if isinstance(d, str) else d.use
+
+
+def _check_agents(s: Scenario, plants: dict[int, Plant], add: Add) -> dict[str, int]:
+    """Ids, plants and start lengths; returns id -> index of its first use."""
     index: dict[str, int] = {}
-    want = _TASK_DYNAMICS.get(s.task.kind)  # a free task takes either
+    want = _TASK_HEADING.get(s.task.kind)  # a free task takes any plant
     for i, a in enumerate(s.agents):
         if a.id in index:
             add(Problem(f"agents[{i}].id",
@@ -111,17 +170,29 @@ def _check_agents(s: Scenario, add: Add) -> dict[str, int]:
                         "ids must be unique"))
         else:
             index[a.id] = i
-        if want is not None and a.dynamics != want:
-            add(Problem(f"agents[{i}].dynamics",
-                        f"a {s.task.kind} task needs {want} agents, got {a.dynamics}"))
-        n, form = _START_LENGTH[a.dynamics]
-        if a.start is not None and len(a.start) != n:
-            add(Problem(f"agents[{i}].start",
-                        f"expected {n} numbers {form} for a {a.dynamics}, got {len(a.start)}"))
         if a.start is None and s.placement is None:
             add(Problem(f"agents[{i}].start",
                         f"agent {a.id!r} has no start and the scenario has no placement; give a "
                         "start or add e.g. placement: {kind: random, radius: 3.0}"))
+        plant = plants.get(i)
+        if plant is None:
+            continue
+        label = _label(s, i)
+        if want is not None and plant.heading != want[0]:
+            other = "with" if want[0] else "without"
+            add(Problem(f"agents[{i}].dynamics",
+                        f"a {s.task.kind} task needs {want[1]} agents, got {label} (or "
+                        f"another plant {other} heading)"))
+        n, form = _START_FORM[plant.heading]
+        if a.start is not None and len(a.start) != n:
+            add(Problem(f"agents[{i}].start",
+                        f"expected {n} numbers {form} for a {label}, got {len(a.start)}"))
+        for name in a.start_state:
+            if name not in plant.own:
+                own = ", ".join(plant.own) or "none"
+                add(Problem(format_path(("agents", i, "start_state", name)),
+                            f"{label} has no state {name!r} beyond x, y, theta (its own: "
+                            f"{own}); x, y and theta start from start"))
     return index
 
 
@@ -215,13 +286,15 @@ def _check_rendezvous(s: Scenario, t: RendezvousTask | FreeTask, index: dict[str
                     f"world.workspace_radius {s.world.workspace_radius:g} m from the origin"))
 
 
-def _check_starts(s: Scenario, index: dict[str, int], add: Add) -> None:
+def _check_starts(s: Scenario, plants: dict[int, Plant], index: dict[str, int],
+                  add: Add) -> None:
     w = s.world
     obstacle_at = {p: k for k, p in reversed(list(enumerate(w.obstacles)))}
     agent_at: dict[tuple[float, float], int] = {}
     pos: dict[str, tuple[float, float]] = {}  # valid starts, by id (first use of the id)
     for i, a in enumerate(s.agents):
-        if a.start is None or len(a.start) != _START_LENGTH[a.dynamics][0]:
+        if (a.start is None or i not in plants
+                or len(a.start) != _START_FORM[plants[i].heading][0]):
             continue
         p = (a.start[0], a.start[1])
         path = f"agents[{i}].start"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from pydantic import BaseModel, ValidationError
 from pydantic_core import ErrorDetails
 
 from tether_core.errors import PlacementError, Problem, ScenarioError, ScenarioInvalid
+from tether_plants.registry import resolve_paths
 
 from .checks import check_scenario, format_path
 from .faults import FAULT_KINDS
@@ -49,9 +51,38 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def read_document(path: str | Path) -> dict[str, Any]:
-    """The file's top-level mapping, unvalidated (for tools that edit it, e.g. sweeps)."""
+    """The file's top-level mapping, unvalidated (for tools that edit it, e.g. sweeps), with
+    the plants' file paths (an FMU's) made absolute against the file's folder."""
     source = str(path)
-    return _as_mapping(_read(Path(path), source), source)
+    doc = _as_mapping(_read(Path(path), source), source)
+    return resolve_plant_paths(doc, str(Path(path).resolve().parent))
+
+
+def resolve_plant_paths(doc: dict[str, Any], folder: str) -> dict[str, Any]:
+    """``doc`` with every plant spec's file paths absolute against ``folder``
+    (Dynamics.resolve_paths), a copy where anything changes; what is not a spec is left
+    to validation."""
+
+    def resolved(spec: object) -> object:
+        if (isinstance(spec, dict) and isinstance(spec.get("use"), str)
+                and isinstance(spec.get("params"), dict)):
+            params = resolve_paths(spec["use"], spec["params"], folder)
+            if params != spec["params"]:
+                return {**spec, "params": params}
+        return spec
+
+    out = doc
+    agents, plants = doc.get("agents"), doc.get("plants")
+    if isinstance(agents, list):
+        new = [{**a, "dynamics": resolved(a["dynamics"])}
+               if isinstance(a, dict) and "dynamics" in a else a for a in agents]
+        if any(x is not y and x != y for x, y in zip(new, agents, strict=True)):
+            out = {**out, "agents": new}
+    if isinstance(plants, dict):
+        fixed = {name: resolved(spec) for name, spec in plants.items()}
+        if fixed != plants:
+            out = {**out, "plants": fixed}
+    return out
 
 
 def validate_file(path: str | Path) -> list[Problem]:
@@ -64,8 +95,10 @@ def validate_file(path: str | Path) -> list[Problem]:
 
 
 def parse_scenario(data: object, source: str = "") -> Scenario:
-    """Validate, check and resolve already-parsed data (a mapping)."""
-    data = _as_mapping(data, source)
+    """Validate, check and resolve already-parsed data (a mapping); a plant's relative file
+    path is taken relative to the working directory (a file's, by :func:`load_scenario`,
+    relative to its folder)."""
+    data = resolve_plant_paths(_as_mapping(data, source), os.getcwd())
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as e:

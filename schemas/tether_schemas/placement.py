@@ -381,7 +381,7 @@ def resolve_starts(s: Scenario) -> Scenario:
     for i in free:
         a = s.agents[i]
         start = [float(placer.xy[i, 0]), float(placer.xy[i, 1])]
-        if a.dynamics == "unicycle":
+        if s.plant(i).heading:  # a unicycle's theta, as every plant with a heading
             start.append(float(placer.rng.uniform(-math.pi, math.pi)))
         agents[i] = a.model_copy(update={"start": start})
     return s.model_copy(update={"agents": agents})

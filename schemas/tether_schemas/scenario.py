@@ -13,11 +13,15 @@ Integers are accepted where floats are expected.
 
 from __future__ import annotations
 
+import functools
 import json
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+
+from tether_core.plants import POSE
+from tether_plants.registry import Plant, make_plant
 
 from .faults import MAX_FAULTS, Fault, NoiseConfig
 
@@ -63,6 +67,9 @@ class TimeConfig(BaseModel):
         ge=0,
         description="Pace ticks at this multiple of wall-clock speed; 0 runs as fast as possible.",
     )
+    integrator: Literal["euler", "rk4"] = Field(
+        "euler", description="How plants given as a derivative are integrated (docs/dynamics.md): "
+        "explicit Euler, or classical RK4; a plant's own integrator: overrides it.")
 
     @field_validator("realtime")
     @classmethod
@@ -143,6 +150,33 @@ class ControllerSpec(BaseModel):
         default_factory=dict,
         description="The controller's parameters, validated against its Params model.",
     )
+
+
+# A plant: a registered name (`tether dynamics` lists them), a name of the scenario's
+# plants section, or "package.module:ClassName".
+PLANT_PATTERN = CONTROLLER_PATTERN
+
+
+class DynamicsSpec(BaseModel):
+    """An agent's plant (tether_plants.registry), its parameters and integrator."""
+
+    model_config = _CONFIG
+
+    use: str = Field(
+        pattern=PLANT_PATTERN, max_length=200,
+        description="A registered plant name (`tether dynamics` lists them: single_integrator, "
+        "unicycle, double_integrator, fmu, ...) or an import path package.module:ClassName.",
+    )
+    params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="The plant's parameters, validated against its Params model.",
+    )
+    integrator: Literal["euler", "rk4"] | None = Field(
+        None, description="euler or rk4 for a plant given as a derivative; default: "
+        "time.integrator.")
+
+
+PlantName = Annotated[str, Field(pattern=PLANT_PATTERN, max_length=200)]
 
 
 _CONTROLLER_FIELD = Field(
@@ -258,15 +292,23 @@ class AgentSpec(BaseModel):
     id: AgentId = Field(
         description="1 to 64 letters, digits, '_' or '-'; part of the agent's Zenoh keys."
     )
-    dynamics: Literal["single_integrator", "unicycle"] = Field(
-        description="single_integrator (formation) or unicycle (rendezvous; either for free)."
+    dynamics: PlantName | DynamicsSpec = Field(
+        description="The agent's plant: single_integrator (formation), unicycle (rendezvous), "
+        "double_integrator, a name of the plants section, or {use, params, integrator} "
+        "(docs/dynamics.md)."
     )
     start: list[Num] | None = Field(
         None,
         min_length=2,
         max_length=3,
-        description="[x, y] for a single_integrator, [x, y, theta] for a unicycle; "
-        "omitted: chosen by `placement`.",
+        description="[x, y] for a plant without heading (single_integrator, "
+        "double_integrator), [x, y, theta] for one with (unicycle); omitted: chosen by "
+        "`placement`.",
+    )
+    start_state: dict[str, Num] = Field(
+        default_factory=dict, max_length=64,
+        description="Start of the plant's own state beyond x, y, theta, by name (e.g. "
+        "{vx: 0.5}); a name left out starts at 0.",
     )
     controller: ControllerSpec | None = Field(
         None, description="This agent's own controller, instead of task.controller (mixed "
@@ -386,6 +428,10 @@ class Scenario(BaseModel):
     network: NetworkConfig = Field(
         default_factory=NetworkConfig,
         description="Neighbour messages: range (comm_radius) and size bound.")
+    plants: dict[Annotated[str, Field(pattern=AGENT_ID_PATTERN)], DynamicsSpec] = Field(
+        default_factory=dict, max_length=1000,
+        description="Named plants the agents' dynamics may name (shared params, one grid path "
+        "for a campaign): name -> {use, params, integrator}.")
 
     @property
     def comm_radius(self) -> float:
@@ -410,6 +456,44 @@ class Scenario(BaseModel):
         except ValueError:
             raise KeyError(f"no agent with id {agent_id!r}") from None
 
+    def dynamics_of(self, i: int) -> tuple[str, dict[str, Any], str | None]:
+        """Agent i's plant as (use, params, integrator), its plants-section name resolved."""
+        d = self.agents[i].dynamics
+        if isinstance(d, str):
+            if d not in self.plants:
+                return d, {}, None
+            d = self.plants[d]
+        return d.use, d.params, d.integrator
+
+    def plant(self, i: int) -> Plant:
+        """Agent i's plant, checked (tether_plants.registry); PlantProblem if it is not
+        one, which a checked scenario's never is."""
+        use, params, integrator = self.dynamics_of(i)
+        return cached_plant(use, json.dumps(params), integrator,
+                            self.time.integrator)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The names of the run's state columns: x, y, theta, then every plant's own
+        state, in the order the agents first name them."""
+        names = dict.fromkeys(POSE)
+        for i in range(len(self.agents)):
+            names.update(dict.fromkeys(self.plant(i).own))
+        return tuple(names)
+
+    def start_states(self) -> np.ndarray:
+        """(N, S) float64 start states in the columns of :attr:`state_names`: the pose of
+        :meth:`starts_array`, each plant's own state from ``start_state`` (0 if not
+        given), NaN in the columns of states an agent's plant does not have."""
+        names = self.state_names
+        out = np.full((len(self.agents), len(names)), np.nan)
+        out[:, :3] = self.starts_array()
+        column = {name: k for k, name in enumerate(names)}
+        for i, a in enumerate(self.agents):
+            for name in self.plant(i).own:
+                out[i, column[name]] = a.start_state.get(name, 0.0)
+        return out
+
     def starts_array(self) -> np.ndarray:
         """(N, 3) float64 start poses x, y, theta (theta 0 for single integrators).
 
@@ -421,6 +505,13 @@ class Scenario(BaseModel):
                 raise ValueError(f"agents[{i}] ({a.id!r}) has no resolved start")
             out[i, : len(a.start)] = a.start
         return out
+
+
+@functools.lru_cache(maxsize=1024)
+def cached_plant(use: str, params: str, integrator: str | None, default: str) -> Plant:
+    """One plant per distinct spec (``params`` as JSON, in order: an FMU's mapping order
+    is its control's), built once per process."""
+    return make_plant(use, json.loads(params), integrator, default)
 
 
 def scenario_json_schema() -> dict[str, object]:

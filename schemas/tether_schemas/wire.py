@@ -20,6 +20,7 @@ Vec3 = tuple[Finite, Finite, Finite]
 MAX_EVENT_DEPTH = 16  # an event's own fields: the run_stop event's metrics nest 3 deep
 MAX_TICK = 10**9  # far past any run; bounds what a peer can make the world or an agent hold
 MAX_MESSAGES = 10_000  # neighbour messages in one reading: one per other agent at most
+MAX_OWN = 64  # an agent's own state variables beyond x, y, theta (its plant's)
 ErrorText = Annotated[str, Field(max_length=500)]
 Tick = Annotated[int, Field(ge=0, le=MAX_TICK, description="Lock-step tick number k.")]
 
@@ -48,6 +49,11 @@ class SensorMsg(BaseModel):
         description="Neighbour messages sent with the commands of tick k-1 by agents within "
         "network.comm_radius: sender id -> its value (any msgpack value), in agent order. "
         "Absent or empty when none arrived.")
+    own: dict[str, Finite] = Field(
+        default_factory=dict, max_length=MAX_OWN,
+        description="The agent's own state beyond x, y, theta, its plant's (e.g. a double "
+        "integrator's {vx, vy}: an odometer, not a position). Absent or empty for plants "
+        "without one (single_integrator, unicycle).")
 
     @model_validator(mode="after")
     def _same_lengths(self) -> SensorMsg:
@@ -136,6 +142,12 @@ class HostSensorMsg(BaseModel):
                                   "message_blob.")
     message_blob: Blob = Field(b"", description="The messages, each packed as msgpack, end "
                                "to end.")
+    own_names: list[Annotated[str, Field(max_length=64)]] = Field(
+        default_factory=list, max_length=MAX_OWN,
+        description="The columns of own: state names beyond x, y, theta; empty when no "
+        "agent's plant has any.")
+    own: Blob = Field(b"", description="float64 (n, len(own_names)): each agent's own state; "
+                      "NaN where its plant has no such state.")
 
 
 class HostCommandMsg(BaseModel):

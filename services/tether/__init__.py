@@ -13,7 +13,10 @@
 Register it in your package's entry points (group ``tether.controllers``) or
 name it in a scenario as ``use: package.module:Consensus``; docs/controllers.md
 has the whole story. The paper's two laws are here too (``Formation``,
-``Rendezvous``), to build on. Everything else in Tether is internal.
+``Rendezvous``), to build on. A plant is a ``tether.Dynamics`` (entry-point group
+``tether.dynamics``; docs/dynamics.md), the built-in ones here too
+(``SingleIntegrator``, ``Unicycle``, ``DoubleIntegrator``). Everything else in Tether
+is internal.
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -27,6 +30,7 @@ from tether_core.errors import (
     SimulationError,
     TetherError,
 )
+from tether_core.plants import DoubleIntegrator, Dynamics, SingleIntegrator, Unicycle
 from tether_schemas.scenario import FormationTask, FreeTask, RendezvousTask
 
 try:
@@ -40,6 +44,8 @@ __all__ = [
     "Command",
     "Controller",
     "ControllerError",
+    "DoubleIntegrator",
+    "Dynamics",
     "Formation",
     "FormationTask",
     "FreeTask",
@@ -50,6 +56,8 @@ __all__ = [
     "RendezvousTask",
     "ScenarioError",
     "SimulationError",
+    "SingleIntegrator",
     "TetherError",
+    "Unicycle",
     "__version__",
 ]

@@ -28,25 +28,19 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, Generic, Self, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel
 from typing_extensions import TypeVar
 
 from tether_bus.codec import unpack_message
+from tether_core.params import Params as Params
+from tether_core.plants import UNBOUNDED
 from tether_core.reading import BatchReading, SensorReading
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import FormationTask, FreeTask, RendezvousTask
 
-DYNAMICS = ("single_integrator", "unicycle")
+DYNAMICS = ("single_integrator", "unicycle")  # a controller's default: the paper's plants
 _AGENT_STREAM = 0xA6E7  # the agents' rng streams, apart from the world's fault streams
-
-
-class Params(BaseModel):
-    """Base of a controller's parameters: unknown keys are errors, values are read-only,
-    and a value must already have its field's type (``gain: yes`` or ``"0.1"`` for a
-    float is an error, as in the scenario; an int is taken for a float)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 P = TypeVar("P", bound=Params, default=Params)
@@ -102,6 +96,12 @@ def _view(a: np.ndarray) -> np.ndarray:
 
 
 NO_MESSAGES: Mapping[str, Any] = MappingProxyType({})
+NO_OWN: Mapping[str, float] = MappingProxyType({})
+
+
+def _own(own: Mapping[str, float]) -> Mapping[str, float]:
+    """The agent's own state as a read-only mapping of Python floats."""
+    return MappingProxyType({k: float(v) for k, v in own.items()}) if own else NO_OWN
 
 
 def _decoded(packed: Mapping[str, bytes]) -> Mapping[str, Any]:
@@ -123,7 +123,9 @@ class Reading(_ValueRecord):
     workspace boundary minus p_i; ``heading`` the agent's own compass heading;
     ``position`` its own absolute position, for informed agents only (else None);
     ``messages`` what the agents within ``network.comm_radius`` broadcast with their
-    commands of tick k-1 (sender id -> value, in agent order; empty when none arrived).
+    commands of tick k-1 (sender id -> value, in agent order; empty when none arrived);
+    ``own`` the agent's own state beyond x, y, theta, its plant's (an odometer: a double
+    integrator's ``{"vx": ..., "vy": ...}``; empty for the paper's plants), read-only.
     Arrays are float64 and read-only. Two readings are equal when every field is
     (arrays: same shape and values); a reading is hashable.
     """
@@ -138,6 +140,7 @@ class Reading(_ValueRecord):
     heading: float
     position: np.ndarray | None = None  # (2,), informed agents only
     messages: Mapping[str, Any] = field(default_factory=lambda: NO_MESSAGES)  # tick k-1 sent
+    own: Mapping[str, float] = field(default_factory=lambda: NO_OWN)  # e.g. {"vx": .., "vy": ..}
 
     @classmethod
     def of(cls, r: SensorReading) -> Reading:
@@ -148,7 +151,7 @@ class Reading(_ValueRecord):
                    obstacle_rel=_frozen(r.obstacle_rel, (-1, 2)),
                    boundary=_frozen(r.boundary, (2,)), heading=float(r.heading),
                    position=None if r.position is None else _frozen(r.position, (2,)),
-                   messages=_decoded(r.messages))
+                   messages=_decoded(r.messages), own=_own(r.own))
 
     def sensor_reading(self) -> SensorReading:
         """Back to plain floats, for the laws written on lists (tether_core)."""
@@ -158,7 +161,8 @@ class Reading(_ValueRecord):
             neighbor_heading=self.neighbor_heading.tolist(),
             obstacle_rel=self.obstacle_rel.tolist(), boundary=self.boundary.tolist(),
             heading=self.heading,
-            position=None if self.position is None else self.position.tolist())
+            position=None if self.position is None else self.position.tolist(),
+            own=dict(self.own))
 
 
 class Batch:
@@ -172,7 +176,8 @@ class Batch:
     (E, 2) and ``neighbor_heading`` (E,). Obstacles: ``obstacle_starts`` (n + 1,) into
     ``obstacle_rel`` (M, 2). ``agent_ids`` names the scenario's agents (``agent_ids[j]``
     of neighbour index j); ``reading(r)`` is row r as a :class:`Reading`, and
-    ``messages(r)`` its neighbour messages (sender id -> value).
+    ``messages(r)`` its neighbour messages (sender id -> value). Own state: ``own``
+    (n, K) in the columns ``own_names`` (NaN where a row's plant lacks one).
     """
 
     __slots__ = ("_data", "agent_ids")
@@ -235,6 +240,18 @@ class Batch:
     def position(self) -> np.ndarray:
         return _view(self._data.position)
 
+    @property
+    def own_names(self) -> tuple[str, ...]:
+        """The columns of :attr:`own`."""
+        return self._data.own_names
+
+    @property
+    def own(self) -> np.ndarray:
+        """(n, K): each row's own state (its plant's beyond x, y, theta), in the columns
+        :attr:`own_names`; NaN where a row's plant has no such state; (n, 0) for none."""
+        own = self._data.own
+        return _view(own) if own is not None else np.zeros((self._data.n, 0))
+
     def __len__(self) -> int:
         return self._data.n
 
@@ -264,7 +281,7 @@ class Batch:
             obstacle_rel=_view(b.obstacle_rel[olo:ohi]), boundary=_view(b.boundary[r]),
             heading=float(b.heading[r]),
             position=_view(b.position[r]) if b.informed[r] else None,
-            messages=self.messages(r))
+            messages=self.messages(r), own=_own(b.own_of(r)))
 
     def messages(self, r: int) -> Mapping[str, Any]:
         """Row r's neighbour messages (sender id -> value, in agent order), decoded for
@@ -321,6 +338,9 @@ class AgentInfo:
     ``tether.FormationTask`` and the others, for ``isinstance``. ``rng`` is a numpy
     Generator seeded from the scenario's seed and the agent id: a stochastic controller
     stays deterministic, and the distributed run equal to the in-process run.
+    ``dynamics`` is the kind of the agent's plant (``single_integrator``, ``unicycle``,
+    ``double_integrator``, a user's), ``own`` the names its readings' ``own`` holds,
+    ``bounds`` the plant's limits on the two controls.
     """
 
     id: str
@@ -331,6 +351,11 @@ class AgentInfo:
     informed: bool
     task: FormationTask | RendezvousTask | FreeTask | None
     rng: np.random.Generator = field(repr=False, compare=False)
+    #: The names of reading.own (the plant's state beyond x, y, theta).
+    own: tuple[str, ...] = ()
+    #: The plant's saturation of each control, ((lo, hi), (lo, hi)): commands beyond it are
+    #: clipped by the plant.
+    bounds: tuple[tuple[float, float], tuple[float, float]] = UNBOUNDED
 
     @staticmethod
     def rng_for(seed: int, agent_id: str) -> np.random.Generator:

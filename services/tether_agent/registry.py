@@ -79,13 +79,21 @@ def load_class(use: str) -> type[Controller[Any]]:
     return cls
 
 
-def load_checked(path: str | Path) -> tuple[Scenario, list[Choice]]:
+def load_checked(path: str | Path, resources: bool = False) -> tuple[Scenario, list[Choice]]:
     """A scenario file as `tether run` takes it: loaded, checked and resolved, and every
-    agent's controller found, with its params validated (ScenarioError otherwise)."""
+    agent's controller found, with its params validated (ScenarioError otherwise);
+    ``resources``: the plants' resources too (an FMU's file and variables: `tether
+    validate` and `tether run`, not an agent process, which loads no plant)."""
+    from tether_schemas.checks import check_plant_resources
     from tether_schemas.loading import load_scenario
 
     scenario = load_scenario(path)
-    return scenario, choices(scenario, str(path))
+    chosen = choices(scenario, str(path))
+    if resources:
+        problems = check_plant_resources(scenario)
+        if problems:
+            raise ScenarioInvalid(problems, str(path))
+    return scenario, chosen
 
 
 def choices(scenario: Scenario, source: str = "") -> list[Choice]:
@@ -164,10 +172,11 @@ def _check_fits(scenario: Scenario, i: int, choice: Choice, problems: list[Probl
     agent = scenario.agents[i]
     cls = choice.cls
     where = f"{choice.path}.use" if choice.path != "task" else "task.kind"
-    if agent.dynamics not in cls.dynamics:
+    kind = scenario.plant(i).kind
+    if kind not in cls.dynamics:
         problems.append(Problem(f"agents[{i}].dynamics", (
             f"{choice.use} is for {' or '.join(cls.dynamics)} agents, and {agent.id} is a "
-            f"{agent.dynamics}")))
+            f"{kind}")))
     tasks: Any = getattr(cls, "tasks", None)
     if tasks is not None and scenario.task.kind not in tasks:
         problems.append(Problem(where, (

@@ -63,10 +63,12 @@ def agent_info(scenario: Scenario, k: int) -> AgentInfo:
     """What agent k knows of itself and its task (api.AgentInfo)."""
     a = scenario.agents[k]
     task = scenario.task
-    return AgentInfo(id=a.id, index=k, dynamics=a.dynamics, dt=scenario.time.dt,
+    plant = scenario.plant(k)
+    return AgentInfo(id=a.id, index=k, dynamics=plant.kind, dt=scenario.time.dt,
                      sensing_radius=scenario.world.sensing_radius,
                      informed=a.id in getattr(task, "informed", ()), task=task,
-                     rng=AgentInfo.rng_for(scenario.seed, a.id))
+                     rng=AgentInfo.rng_for(scenario.seed, a.id), own=plant.own,
+                     bounds=plant.bounds())
 
 
 class Team:

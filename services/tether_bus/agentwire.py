@@ -26,6 +26,7 @@ from tether_core.controllers import Command
 from tether_core.reading import BatchReading, SensorReading
 from tether_schemas.wire import (
     MAX_MESSAGES,
+    MAX_OWN,
     MAX_TICK,
     AnswerMsg,
     CommandMsg,
@@ -34,7 +35,7 @@ from tether_schemas.wire import (
 )
 
 # The keys a world and an agent send (messages only when there are any).
-_SENSOR_KEYS = frozenset(SensorMsg.model_fields) - {"messages"}
+_SENSOR_KEYS = frozenset(SensorMsg.model_fields) - {"messages", "own"}
 _COMMAND_KEYS = frozenset(CommandMsg.model_fields) - {"message", "message_error"}
 _OPTIONAL_COMMAND_KEYS = frozenset({"message", "message_error"})
 _isfinite = math.isfinite
@@ -45,8 +46,9 @@ _isfinite = math.isfinite
 
 def sensor_message(r: SensorReading) -> dict[str, Any]:
     """The wire form of a reading (exact: every float stays a float64), without its
-    messages (:func:`sensor_payload` adds them as they are, packed)."""
-    return {
+    messages (:func:`sensor_payload` adds them as they are, packed); its own state only
+    when its plant has one (old outside agents never see the key)."""
+    out = {
         "kind": "sensor",
         "tick": r.tick,
         "t": r.t,
@@ -58,6 +60,9 @@ def sensor_message(r: SensorReading) -> dict[str, Any]:
         "heading": r.heading,
         "position": r.position,
     }
+    if r.own:
+        out["own"] = dict(r.own)
+    return out
 
 
 def sensor_payload(r: SensorReading) -> bytes:
@@ -90,6 +95,7 @@ def reading_from(msg: SensorMsg) -> SensorReading:
         heading=msg.heading,
         position=msg.position,
         messages=_packed_messages(msg.messages),
+        own=dict(msg.own),
     )
 
 
@@ -97,9 +103,12 @@ def reading_of(payload: bytes) -> SensorReading:
     """``reading_from(decode(payload, SensorMsg))``, faster for well-formed messages."""
     d = unpack(payload)
     messages = d.pop("messages", {}) if type(d) is dict else None
+    own = d.pop("own", {}) if type(d) is dict else None
     if (type(d) is dict and d.keys() == _SENSOR_KEYS and d["kind"] == "sensor"
             and type(messages) is dict and len(messages) <= MAX_MESSAGES
-            and all(type(s) is str for s in messages)):
+            and all(type(s) is str for s in messages)
+            and type(own) is dict and len(own) <= MAX_OWN
+            and all(type(k) is str and _number(v) for k, v in own.items())):
         ids, rel, heading = d["neighbor_ids"], d["neighbor_rel"], d["neighbor_heading"]
         position = d["position"]
         if (_tick(d["tick"]) and _number(d["t"]) and _number(d["heading"])
@@ -112,7 +121,7 @@ def reading_of(payload: bytes) -> SensorReading:
                                  neighbor_rel=rel, neighbor_heading=heading,
                                  obstacle_rel=d["obstacle_rel"], boundary=d["boundary"],
                                  heading=d["heading"], position=position,
-                                 messages=_packed_messages(messages))
+                                 messages=_packed_messages(messages), own=own)
     return reading_from(decode(payload, SensorMsg))
 
 

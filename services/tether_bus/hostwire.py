@@ -35,6 +35,8 @@ def host_sensor_message(b: BatchReading) -> dict[str, Any]:
         "heading": _bytes(b.heading, _F8), "informed": _bytes(b.informed, np.dtype("u1")),
         "position": _bytes(b.position, _F8),
     }
+    if b.own is not None:
+        out.update(own_names=list(b.own_names), own=_bytes(b.own, _F8))
     if b.message_starts is not None and b.message_sender is not None:
         offsets, blob = _joined(b.message_payloads)
         out.update(message_starts=_bytes(b.message_starts, _I8),
@@ -95,6 +97,13 @@ def batch_from(msg: HostSensorMsg, n_agents: int) -> BatchReading:
         neighbor_heading=values["neighbor_heading"], obstacle_rel=values["obstacle_rel"],
         boundary=values["boundary"], heading=values["heading"], position=values["position"],
     )
+    if msg.own_names or msg.own:
+        own = _array(msg.own, _F8, "own", (n, len(msg.own_names)))
+        if np.any(np.isinf(own)):  # NaN is a row whose plant has no such state
+            raise WireError("not a HostSensorMsg: own is not finite")
+        if len(set(msg.own_names)) != len(msg.own_names):
+            raise WireError("not a HostSensorMsg: own_names names a state twice")
+        batch = batch.with_own(tuple(msg.own_names), own)
     if not msg.message_starts:
         return batch
     mstarts = _array(msg.message_starts, _I8, "message_starts", (n + 1,))

@@ -103,6 +103,7 @@ def check_cells(base: dict[str, Any], all_cells: list[Cell], seed: int,
     run will be: with ``seed`` placed, validated, resolved, every controller found."""
     from tether_agent.registry import choices
     from tether_orchestrator.sweep import seeded_variant
+    from tether_schemas.checks import check_plant_resources
     from tether_schemas.loading import parse_scenario
 
     docs: list[dict[str, Any]] = []
@@ -115,6 +116,9 @@ def check_cells(base: dict[str, Any], all_cells: list[Cell], seed: int,
             docs.append(doc)
             scenario = parse_scenario(seeded_variant(doc, seed), where)
             choices(scenario, where)
+            problems = check_plant_resources(scenario)
+            if problems:
+                raise ScenarioInvalid(problems, where)
         except ScenarioError as e:
             e.source = e.source or where
             lines.extend(e.lines())

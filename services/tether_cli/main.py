@@ -53,7 +53,7 @@ def _validate(args: argparse.Namespace) -> int:
     status = EXIT_OK
     for name in args.files:
         try:
-            s, chosen = load_checked(name)
+            s, chosen = load_checked(name, resources=True)
         except InputError as e:
             for line in e.lines():
                 print(line, file=sys.stderr)
@@ -63,8 +63,9 @@ def _validate(args: argparse.Namespace) -> int:
             status = EXIT_BAD_INPUT
         else:
             laws = ", ".join(dict.fromkeys(c.use for c in chosen))
+            plants = ", ".join(dict.fromkeys(s.dynamics_of(i)[0] for i in range(len(s.agents))))
             print(f"{name}: ok ({len(s.agents)} agents, {s.time.ticks} ticks, "
-                  f"task {s.task.kind}, controllers {laws})")
+                  f"task {s.task.kind}, controllers {laws}, plants {plants})")
     return status
 
 
@@ -110,6 +111,8 @@ MODULE_COMMANDS: dict[str, ModuleCommand] = {
                               "tether_campaign.cli"),
     "controllers": ModuleCommand("list the installed controllers and their parameters",
                                  "tether_agent.catalog"),
+    "dynamics": ModuleCommand("list the installed plants (dynamics), their state, controls "
+                              "and parameters", "tether_plants.catalog"),
     "new-controller": ModuleCommand("write a new controller package to start from: "
                                     "DIR/NAME/ with its entry point, law, scenario and tests",
                                     "tether_agent.template"),

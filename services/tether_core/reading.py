@@ -16,6 +16,9 @@ A reading also carries the neighbour messages that reached its agent (sender id 
 the message, packed as msgpack: the world routes bytes, and each controller decodes
 its own copy, tether_agent.api); a batch holds them as ``message_starts`` into
 ``message_sender`` (scenario indices, ascending per agent) and ``message_payloads``.
+And it carries the agent's own state beyond x, y, theta (its plant's velocities: an
+odometer, tether_core.plants), name -> value; a batch as the columns ``own_names`` of
+``own`` (NaN where a row's plant has no such state).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ class SensorReading:
     heading: float  # own compass heading theta_i
     position: Sequence[float] | None = None  # (2,): own absolute position, informed only
     messages: Mapping[str, bytes] = field(default_factory=dict)  # sender id -> packed value
+    own: Mapping[str, float] = field(default_factory=dict)  # own state beyond x, y, theta
 
 
 @dataclass(frozen=True)
@@ -66,10 +70,25 @@ class BatchReading:
     message_starts: IntArray | None = None  # (n + 1,) intp
     message_sender: IntArray | None = None  # (M,) intp: the sender's scenario index
     message_payloads: tuple[bytes, ...] = ()  # (M,): each packed as msgpack
+    # The agents' own state beyond x, y, theta (an odometer), or None for plants with none:
+    # own[r, j] is row r's state own_names[j], NaN where row r's plant has no such state.
+    own_names: tuple[str, ...] = ()
+    own: np.ndarray | None = None  # (n, K)
 
     @property
     def n(self) -> int:
         return len(self.agents)
+
+    def with_own(self, names: Sequence[str], own: np.ndarray) -> BatchReading:
+        """The batch with its agents' own state (``own`` (n, K), columns ``names``)."""
+        return dataclasses.replace(self, own_names=tuple(names), own=own)
+
+    def own_of(self, r: int) -> dict[str, float]:
+        """Row r's own state: name -> value, for the states its plant has."""
+        if self.own is None:
+            return {}
+        return {k: v for k, v in zip(self.own_names, self.own[r].tolist(), strict=True)
+                if v == v}  # NaN: not a state of this agent's plant
 
     def with_messages(self, starts: IntArray, sender: IntArray,
                       payloads: Sequence[bytes]) -> BatchReading:
@@ -98,6 +117,8 @@ class BatchReading:
             boundary=self.boundary[lo:hi], heading=self.heading[lo:hi],
             informed=self.informed[lo:hi], position=self.position[lo:hi],
         )
+        if self.own is not None:
+            out = out.with_own(self.own_names, self.own[lo:hi])
         m = self.message_starts
         if m is None or self.message_sender is None:
             return out
@@ -118,6 +139,8 @@ class BatchReading:
             boundary=self.boundary[keep], heading=self.heading[keep],
             informed=self.informed[keep], position=self.position[keep],
         )
+        if self.own is not None:
+            out = out.with_own(self.own_names, self.own[keep])
         ms = self.message_starts
         if ms is None or self.message_sender is None:
             return out
@@ -141,7 +164,7 @@ class BatchReading:
                 neighbor_rel=rel[lo:hi], neighbor_heading=heading[lo:hi],
                 obstacle_rel=obstacles[olo:ohi], boundary=boundary[r], heading=own[r],
                 position=where[r] if informed[r] else None,
-                messages=self.messages_of(r, agent_ids)))
+                messages=self.messages_of(r, agent_ids), own=self.own_of(r)))
         return out
 
 
@@ -168,6 +191,10 @@ def from_readings(readings: Sequence[SensorReading], agents: Sequence[int],
         position=_pairs([r.position if r.position is not None else (0.0, 0.0)
                          for r in readings]),
     )
+    if any(r.own for r in readings):
+        names = tuple(dict.fromkeys(k for r in readings for k in r.own))
+        batch = batch.with_own(names, np.array(
+            [[r.own.get(k, np.nan) for k in names] for r in readings], dtype=np.float64))
     if not any(r.messages for r in readings):
         return batch
     return batch.with_messages(

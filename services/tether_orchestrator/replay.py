@@ -50,7 +50,7 @@ from tether_world.faults import FaultPlan, TickFaults
 from tether_world.messagelog import read_messages
 from tether_world.network import Mail
 from tether_world.runread import read_run
-from tether_world.simulation import Simulation
+from tether_world.simulation import sensor_model
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -80,6 +80,12 @@ class RecordedRun:
     restarts: dict[int, list[int]]  # agent index -> ticks its process was restarted at
     made: str  # how the run was made, from metrics.json ("" if unknown)
     external: frozenset[str] = frozenset()  # outside agents (tether run --external)
+    state: np.ndarray | None = None  # (T, N, S): the pose and the plants' own state
+
+    @property
+    def states(self) -> np.ndarray:
+        """(T, N, S): the whole recorded state (the pose, for the paper's plants)."""
+        return self.pose if self.state is None else self.state
 
     @property
     def ticks(self) -> int:
@@ -102,7 +108,7 @@ def load_run(path: Path) -> RecordedRun:
     misses, restarts = _read_events(run.events(), {a: k for k, a in enumerate(run.agent_ids)})
     made, external = _how_made(run.metrics)
     return RecordedRun(path, scenario, run.pose, run.control, run.phi, misses, restarts, made,
-                       external)
+                       external, run.state)
 
 
 def _read_events(events: Iterable[dict[str, Any]], index: dict[str, int],
@@ -141,22 +147,27 @@ class SensorReplay:
 
     def __init__(self, scenario: Scenario) -> None:
         # The world's own sensor model, built as the world builds it.
-        self.sensor = Simulation(scenario, history=False).sensor
+        self.sensor = sensor_model(scenario)
+        self.own_names = scenario.state_names[3:]
         self.plan = FaultPlan(scenario)
         self.agent_ids = scenario.agent_ids
         self.dt = scenario.time.dt
         self.next = 0
 
-    def at(self, tick: int, pose: np.ndarray,
+    def at(self, tick: int, state: np.ndarray,
            agents: list[int]) -> tuple[TickFaults, dict[int, SensorReading]]:
-        """Tick ``tick``'s faults, and the readings ``agents`` got of state ``pose``
-        (those of agents in ``faults.no_reading`` are there, but were never delivered)."""
+        """Tick ``tick``'s faults, and the readings ``agents`` got of state ``state``
+        (N, S: the pose, then the plants' own state if any; those of agents in
+        ``faults.no_reading`` are there, but were never delivered)."""
         if tick != self.next:
             raise ValueError(f"the fault plan must see every tick in order: {tick} after "
                              f"{self.next - 1}")
         self.next += 1
         faults = self.plan.at(tick)
-        batch = self.sensor.read_batch(tick, tick * self.dt, pose)
+        batch = self.sensor.read_batch(tick, tick * self.dt,
+                                       np.ascontiguousarray(state[:, :3]))
+        if state.shape[1] > 3:  # the odometers, as the world reads them
+            batch = batch.with_own(self.own_names, state[:, 3:])
         readings = self.plan.of_state(batch, self.agent_ids, faults)  # as the world does
         if isinstance(readings, BatchReading):  # only ours converted
             return faults, {k: readings.rows(k, k + 1).readings(self.agent_ids)[0]
@@ -229,7 +240,7 @@ def replay(run: RecordedRun, agents: list[int], chosen: list[Choice], first: int
                               outside=ids[k] in run.external) for k in agents}
     messages = read_messages(run.path)  # what each agent sent, and what reached whom
     for tick in range(last + 1):
-        faults, readings = sensors.at(tick, run.pose[tick], agents)
+        faults, readings = sensors.at(tick, run.states[tick], agents)
         readings = with_recorded_mail(readings, messages.mail(tick), ids)
         t = tick * sensors.dt
         for k in agents:

@@ -155,7 +155,8 @@ def main(args: argparse.Namespace) -> int:
         _say(err, "--no-recorder: there is no recording to show in a viewer; drop --viewer")
         return EXIT_BAD_INPUT
     try:
-        scenario, _ = load_checked(args.scenario)  # controllers too: nothing may start yet
+        # controllers and plants too: nothing may start yet
+        scenario, _ = load_checked(args.scenario, resources=True)
     except TetherError as exc:
         _say(err, str(exc))
         return EXIT_BAD_INPUT

@@ -184,7 +184,7 @@ def _log_source(path: Path) -> Source:
         with path.open("rb") as f:
             f.seek(head.start + a * size)
             body = f.read((b - a + 1) * size)
-        _, t, pose, control, phi, columns = fields(body, n, len(series))
+        _, t, pose, control, phi, columns = fields(body, n, len(series), len(head.own_names))
         return Block(a, t, pose, control, phi,
                      {name: columns[:, j] for j, name in enumerate(series)})
 
@@ -202,7 +202,7 @@ def _finished_source(run: StoredRun) -> Source:
         return Block(a, t[a:b + 1], pose[a:b + 1], control[a:b + 1], phi[a:b + 1],
                      {k: v[a:b + 1] for k, v in metrics.items()})
 
-    return len(t) - 1, record_size(n, len(metrics)), read
+    return len(t) - 1, record_size(n, len(metrics)), read  # the bytes of what is sent
 
 
 def _block_message(block: Block, latest: int, more: bool) -> dict[str, Any]:

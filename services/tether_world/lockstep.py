@@ -186,6 +186,7 @@ class LockStep:
         so that an orchestrator on another machine can report the run without reading
         the run directory)."""
         sim = self.sim
+        sim.close()  # the plants' resources (an FMU's instances): the state stays
         metrics = finish_metrics(sim, wall, status, mode=mode)
         metrics.update(missed_deadlines=self.missed, stop_reason=reason,
                        faults=self.plan.counts, controller_errors=self.counts["controller_errors"],

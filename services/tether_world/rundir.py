@@ -102,10 +102,12 @@ class RunDirectory:
     def log_state(self, sim: Simulation) -> None:
         """Append the simulation's current state to the tick log (opened at the first call)."""
         if self._log is None:
-            self._log = TickLog(self.path / LOG_NAME, sim.agent_ids, SERIES)
+            self._log = TickLog(self.path / LOG_NAME, sim.agent_ids, SERIES,
+                                sim.state_names[3:])
         rows = sim.series.rows
         self._log.append(sim.tick, sim.t, sim.pose, sim.controls[-1] if sim.controls else None,
-                         sim.phis[-1] if sim.phis else None, {k: rows[k][-1] for k in SERIES})
+                         sim.phis[-1] if sim.phis else None, {k: rows[k][-1] for k in SERIES},
+                         sim.state[:, 3:] if sim.has_own else None)
 
     def log_messages(self, tick: int, sent: dict[int, bytes]) -> None:
         """Append what the agents sent with their commands of ``tick`` (messages.log)."""

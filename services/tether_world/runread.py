@@ -79,6 +79,23 @@ class StoredRun:
         return self._states["phi"]
 
     @cached_property
+    def state_names(self) -> tuple[str, ...]:
+        """The columns of :attr:`state`: x, y, theta and the plants' own state."""
+        return self.scenario.state_names
+
+    @cached_property
+    def state(self) -> FloatArray:
+        """(T, N, S): the whole state, the pose and, for plants with more than x, y, theta,
+        their own state (trajectory.npz's ``state``); the pose itself for the others."""
+        if len(self.state_names) == 3:
+            return self.pose
+        if self.log is not None:
+            assert self.log.state is not None
+            return self.log.state
+        state: FloatArray = _load(self.path / TRAJECTORY_NAME, ("state",))["state"]
+        return state
+
+    @cached_property
     def _states(self) -> dict[str, FloatArray]:
         if self.log is not None:
             return {k: getattr(self.log, k) for k in STATE_ARRAYS}
@@ -153,6 +170,10 @@ def read_run(path: Path, *, tick_log: bool = False) -> StoredRun:
     if from_log:
         log = _read(path / LOG_NAME, read_log)
         _same_agents(path / LOG_NAME, log.agent_ids, scenario)
+        if ("x", "y", "theta", *log.own_names) != scenario.state_names:
+            raise RunDirectoryError(f"{path}: {LOG_NAME} holds the state {log.own_names} "
+                                    f"beyond the pose, and the scenario's plants "
+                                    f"{scenario.state_names[3:]}: not the same run.")
         return StoredRun(path, scenario, len(log.t), log)
     return StoredRun(path, scenario, _check_arrays(path, scenario))
 
@@ -204,6 +225,12 @@ def _check_arrays(path: Path, scenario: Scenario) -> int:
             f"{path}: {TRAJECTORY_NAME}'s arrays do not have the shapes of a run of {n} agents "
             f"(t {traj['t']}, pose {traj['pose']}, control {traj['control']}, phi "
             f"{traj['phi']}; want (T,), (T, {n}, 3), (T-1, {n}, 2), (T-1, {n}) with T >= 1).")
+    names = scenario.state_names
+    if len(names) > 3 and traj.get("state") != (states, n, len(names)):
+        raise RunDirectoryError(
+            f"{path}: {TRAJECTORY_NAME} has no state array of shape (T, {n}, {len(names)}) "
+            f"(got {traj.get('state')}), though the scenario's plants have the state "
+            f"{', '.join(names)}.")
     series = _read(path / SERIES_NAME, _shapes)
     wrong = sorted(k for k, shape in series.items() if shape != (states,))
     if wrong:

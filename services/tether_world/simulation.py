@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tether_core.dynamics import euler_step
 from tether_core.errors import SimulationError
 from tether_core.geometry import FloatArray, norms
 from tether_core.graph import GraphMetrics
@@ -30,6 +29,7 @@ from tether_core.metrics import (
 from tether_core.neighbours import NeighbourLists
 from tether_core.reading import BatchReading, SensorReading
 from tether_core.sensing import SensorModel
+from tether_world.plantset import Plants
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import Scenario
@@ -60,32 +60,43 @@ def tolerance_of(scenario: Scenario) -> float:
     return float(getattr(scenario.task, "tolerance", math.nan))
 
 
+def sensor_model(scenario: Scenario) -> SensorModel:
+    """The world's sensor model of a scenario (also replay's)."""
+    informed = set(getattr(scenario.task, "informed", ()))
+    return SensorModel(
+        agent_ids=scenario.agent_ids,
+        workspace_radius=scenario.world.workspace_radius,
+        sensing_radius=scenario.world.sensing_radius,
+        obstacles=np.array(scenario.world.obstacles, dtype=np.float64).reshape(-1, 2),
+        informed=tuple(a in informed for a in scenario.agent_ids),
+    )
+
+
 class Simulation:
     """True state and history of one run."""
 
     def __init__(self, scenario: Scenario, history: bool = True) -> None:
         """``history``: keep every state and step in memory for :meth:`trajectory`;
         without it only the latest are kept (the world service, whose history is its
-        tick log, so that its memory does not grow with the run)."""
+        tick log, so that its memory does not grow with the run). Starts the plants
+        (an FMU's instances): :meth:`close` them when done."""
         self.scenario = scenario
         self.history = history
         self.agent_ids = scenario.agent_ids
-        informed = set(getattr(scenario.task, "informed", ()))
-        self.sensor = SensorModel(
-            agent_ids=self.agent_ids,
-            workspace_radius=scenario.world.workspace_radius,
-            sensing_radius=scenario.world.sensing_radius,
-            obstacles=np.array(scenario.world.obstacles, dtype=np.float64).reshape(-1, 2),
-            informed=tuple(a in informed for a in self.agent_ids),
-        )
+        self.sensor = sensor_model(scenario)
         self.neighbours = NeighbourLists(self.sensor)
-        self.unicycle = np.array([a.dynamics == "unicycle" for a in scenario.agents])
+        self.plants = Plants(scenario)
+        self.state_names = self.plants.names
         self.dt = scenario.time.dt
         self.ticks = scenario.time.ticks
         self.tick = 0
-        self.pose: FloatArray = scenario.starts_array()
+        # The whole state (N, S); pose is its x, y, theta (the same array without own state).
+        self.state: FloatArray = scenario.start_states()
+        self.pose: FloatArray = self._pose()
         keep = None if history else 1
         self.poses: deque[FloatArray] = deque([self.pose], maxlen=keep)
+        self.states: deque[FloatArray] = deque([self.state] if self.has_own else [],
+                                               maxlen=keep)
         self.controls: deque[FloatArray] = deque(maxlen=keep)
         self.phis: deque[FloatArray] = deque(maxlen=keep)
         self.task_error = task_error_for(scenario)
@@ -99,6 +110,19 @@ class Simulation:
         self.edge_up = np.ones(len(self.watched), dtype=bool)
         self.broken_ever = np.zeros(len(self.watched), dtype=bool)
         self.measure()
+        self.plants.start(self.state)
+
+    @property
+    def has_own(self) -> bool:
+        """Whether some plant has state beyond x, y, theta."""
+        return len(self.state_names) > 3
+
+    def _pose(self) -> FloatArray:
+        return np.ascontiguousarray(self.state[:, :3]) if self.has_own else self.state
+
+    def close(self) -> None:
+        """Close the plants (an FMU's instances); the state and history stay readable."""
+        self.plants.close()
 
     @property
     def n(self) -> int:
@@ -120,10 +144,13 @@ class Simulation:
     def read_batch(self) -> BatchReading:
         """The same readings as one batch of flat arrays (for batched controllers)."""
         found = self._found
-        return self.sensor.read_batch(self.tick, self.t, self.pose, pairs=found.pairs,
-                                      obstacles=found.obstacles,
-                                      neighbor_rel=found.neighbor_rel,
-                                      obstacle_rel=found.obstacle_rel)
+        batch = self.sensor.read_batch(self.tick, self.t, self.pose, pairs=found.pairs,
+                                       obstacles=found.obstacles,
+                                       neighbor_rel=found.neighbor_rel,
+                                       obstacle_rel=found.obstacle_rel)
+        if self.has_own:  # each agent's odometer: its own row only
+            batch = batch.with_own(self.state_names[3:], self.state[:, 3:])
+        return batch
 
     def step(self, control: FloatArray, phi: FloatArray | None = None) -> list[Event]:
         """Apply tick k's commands (N, 2) in agent order; return the events of state k+1."""
@@ -144,10 +171,13 @@ class Simulation:
                 f"Tick {self.tick}: the commands must be {self.n} finite pairs, got shape "
                 f"{control.shape}."
             )
-        self.pose = euler_step(self.pose, control, self.unicycle, self.dt)
+        self.state = self.plants.advance(self.state, control, self.dt, self.tick)
+        self.pose = self._pose()
         self.controls.append(control)
         self.phis.append(np.full(self.n, np.nan) if phi is None else np.asarray(phi, float))
         self.poses.append(self.pose)
+        if self.has_own:
+            self.states.append(self.state)
         self.tick += 1
         self._scan()
 
@@ -214,13 +244,17 @@ class Simulation:
         if not self.history:
             raise SimulationError("This simulation keeps no history; read its tick log.")
         t = np.arange(self.tick + 1, dtype=np.float64) * self.dt
-        return {
+        out = {
             "t": t,
             "pose": np.stack(self.poses),
             "control": np.stack(self.controls) if self.controls else np.zeros((0, self.n, 2)),
             "phi": np.stack(self.phis) if self.phis else np.zeros((0, self.n)),
             "agent_ids": np.array(self.agent_ids, dtype=str),
         }
+        if self.has_own:  # plants with more than x, y, theta: the whole state too
+            out.update(state=np.stack(self.states),
+                       state_names=np.array(self.state_names, dtype=str))
+        return out
 
     def metrics(self) -> dict[str, object]:
         """metrics.json's task quantities for the ticks run so far."""

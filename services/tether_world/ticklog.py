@@ -6,9 +6,10 @@ trajectory.npz and metrics.npz and the log is removed. After a crash of the
 world or the orchestrator, :func:`read_log` gives every complete record, and
 ``tether finish DIR`` (tether_world.recover) writes the run directory from it.
 
-File: a magic line, one JSON header line (agent ids, series names), then
-records of float64: tick, t, pose (N x 3), control (N x 2, the commands that
-led to this state; NaN for state 0), phi (N), the metric series (S).
+File: a magic line, one JSON header line (agent ids, series names, and the names of
+the plants' own state beyond x, y, theta if any), then records of float64: tick, t,
+pose (N x 3), control (N x 2, the commands that led to this state; NaN for state 0),
+phi (N), the metric series (S), and the own state (N x E) if any.
 """
 
 from __future__ import annotations
@@ -26,24 +27,30 @@ MAGIC = b"TETHER-TICKLOG 1\n"
 LOG_NAME = "ticks.log"
 
 
-def record_size(n: int, series: int) -> int:
-    return 8 * (2 + 6 * n + series)
+def record_size(n: int, series: int, own: int = 0) -> int:
+    return 8 * (2 + 6 * n + series + own * n)
 
 
 class TickLog:
     """Writer; one :meth:`append` per state, in order."""
 
-    def __init__(self, path: Path, agent_ids: tuple[str, ...], series: tuple[str, ...]) -> None:
+    def __init__(self, path: Path, agent_ids: tuple[str, ...], series: tuple[str, ...],
+                 own_names: tuple[str, ...] = ()) -> None:
         self.path = path
         self.n = len(agent_ids)
         self.series = series
+        self.own_names = own_names
         self._file: IO[bytes] | None = path.open("wb")
-        header = {"agent_ids": list(agent_ids), "series": list(series)}
+        header: dict[str, list[str]] = {"agent_ids": list(agent_ids), "series": list(series)}
+        if own_names:  # absent without: the log of a run of the paper's plants is as it was
+            header["own_names"] = list(own_names)
         self._file.write(MAGIC + json.dumps(header).encode() + b"\n")
         self._file.flush()
 
     def append(self, tick: int, t: float, pose: FloatArray, control: FloatArray | None,
-               phi: FloatArray | None, row: dict[str, float]) -> None:
+               phi: FloatArray | None, row: dict[str, float],
+               own: FloatArray | None = None) -> None:
+        """One state; ``own`` (N, E): the state beyond x, y, theta, if the log has any."""
         assert self._file is not None, "the tick log is closed"
         nan = np.full(self.n, np.nan)
         record = np.concatenate([
@@ -52,6 +59,7 @@ class TickLog:
             (np.full((self.n, 2), np.nan) if control is None else control).reshape(-1),
             nan if phi is None else phi,
             [row[k] for k in self.series],
+            np.zeros(0) if own is None else own.reshape(-1),
         ])
         self._file.write(record.astype(np.float64).tobytes())
         self._file.flush()  # to the OS: survives a crash of this process
@@ -74,11 +82,23 @@ class TickRecords:
     control: FloatArray  # (T-1, N, 2)
     phi: FloatArray  # (T-1, N)
     series: dict[str, FloatArray]  # name -> (T,)
+    own_names: tuple[str, ...] = ()
+    own: FloatArray | None = None  # (T, N, E), if the plants have state beyond the pose
+
+    @property
+    def state(self) -> FloatArray | None:
+        """(T, N, 3 + E): the whole state, if the plants have more than x, y, theta."""
+        return None if self.own is None else np.concatenate([self.pose, self.own], axis=2)
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """trajectory.npz's arrays."""
-        return {"t": self.t, "pose": self.pose, "control": self.control, "phi": self.phi,
-                "agent_ids": np.array(self.agent_ids, dtype=str)}
+        out = {"t": self.t, "pose": self.pose, "control": self.control, "phi": self.phi,
+               "agent_ids": np.array(self.agent_ids, dtype=str)}
+        state = self.state
+        if state is not None:
+            out.update(state=state, state_names=np.array(
+                ("x", "y", "theta", *self.own_names), dtype=str))
+        return out
 
 
 @dataclass(frozen=True)
@@ -88,11 +108,12 @@ class LogHeader:
     agent_ids: tuple[str, ...]
     series: tuple[str, ...]
     start: int  # byte offset of record 0
+    own_names: tuple[str, ...] = ()
 
     @property
     def size(self) -> int:
         """Bytes per record."""
-        return record_size(len(self.agent_ids), len(self.series))
+        return record_size(len(self.agent_ids), len(self.series), len(self.own_names))
 
 
 def read_header(f: IO[bytes], path: Path) -> LogHeader:
@@ -101,7 +122,8 @@ def read_header(f: IO[bytes], path: Path) -> LogHeader:
         raise ValueError(f"{path} is not a Tether tick log")
     try:
         header = json.loads(f.readline())
-        return LogHeader(tuple(header["agent_ids"]), tuple(header["series"]), f.tell())
+        return LogHeader(tuple(header["agent_ids"]), tuple(header["series"]), f.tell(),
+                         tuple(header.get("own_names", ())))
     except (ValueError, KeyError, TypeError):
         raise ValueError(f"{path} has no valid tick log header") from None
 
@@ -113,7 +135,12 @@ def read_log(path: Path) -> TickRecords:
         body = f.read()
     series = head.series
     whole = len(body) // head.size * head.size
-    _, t, pose, control, phi, columns = fields(body[:whole], len(head.agent_ids), len(series))
+    n, e = len(head.agent_ids), len(head.own_names)
+    _, t, pose, control, phi, columns = fields(body[:whole], n, len(series), e)
+    own = None
+    if e:
+        rec = np.frombuffer(body[:whole], dtype=np.float64).reshape(len(t), -1)
+        own = rec[:, rec.shape[1] - n * e:].reshape(len(t), n, e).copy()
     return TickRecords(
         agent_ids=head.agent_ids,
         t=t.copy(),
@@ -121,13 +148,16 @@ def read_log(path: Path) -> TickRecords:
         control=control[1:].copy(),
         phi=phi[1:].copy(),
         series={name: columns[:, j].copy() for j, name in enumerate(series)},
+        own_names=head.own_names,
+        own=own,
     )
 
 
-def fields(body: bytes, n: int, series: int) -> tuple[FloatArray, ...]:
+def fields(body: bytes, n: int, series: int, own: int = 0) -> tuple[FloatArray, ...]:
     """Views of whole records' fields: tick, t (T,), pose (T, N, 3), control (T, N, 2),
-    phi (T, N), series (T, S); control and phi of state 0 are NaN."""
-    rec = np.frombuffer(body, dtype=np.float64).reshape(-1, record_size(n, series) // 8)
+    phi (T, N), series (T, S); control and phi of state 0 are NaN. ``own``: the number of
+    own-state names of the log (E), whose columns come after the series."""
+    rec = np.frombuffer(body, dtype=np.float64).reshape(-1, record_size(n, series, own) // 8)
     count = len(rec)
     k = 2
     pose = rec[:, k:k + 3 * n].reshape(count, n, 3)
