@@ -94,10 +94,12 @@ def assert_made_as_asked(run_dir: Path, doc: dict[str, Any], *flags: str,
 
 
 def assert_same_trajectory(run_dir: Path, doc: dict[str, Any]) -> None:
-    """The run's trajectory.npz equals the in-process run of ``doc``, bit for bit."""
+    """The run's trajectory.npz equals the in-process run of ``doc``, bit for bit (and its
+    whole state, for plants with more than x, y, theta)."""
     reference = run_inprocess(parse_scenario(doc))[0].trajectory()
     got = np.load(run_dir / "trajectory.npz")
-    for key in ("t", "pose", "control", "phi"):
+    assert ("state" in got.files) == ("state" in reference)
+    for key in ("t", "pose", "control", "phi", *(("state",) if "state" in reference else ())):
         assert got[key].dtype == np.float64, key
         assert got[key].shape == reference[key].shape, key
         assert got[key].tobytes() == reference[key].tobytes(), f"{key} differs"

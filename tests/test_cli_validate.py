@@ -31,8 +31,10 @@ def test_validate_ok(good: Path, tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert cli.main(["validate", str(good), str(other)]) == 0
     out, err = capsys.readouterr()
     assert out.splitlines() == [
-        f"{good}: ok (4 agents, 50 ticks, task formation, controllers formation)",
-        f"{other}: ok (6 agents, 100 ticks, task rendezvous, controllers rendezvous)",
+        f"{good}: ok (4 agents, 50 ticks, task formation, controllers formation, "
+            "plants single_integrator)",
+        f"{other}: ok (6 agents, 100 ticks, task rendezvous, controllers rendezvous, "
+            "plants unicycle)",
     ]
     assert err == ""
 

@@ -294,19 +294,12 @@ class _Instance:
         if self.fmi3:
             self._call("instantiate", lambda: self.fmu.instantiate(logMessage=self._log3))
         else:
-            self._callbacks = _callbacks(self._log2)  # kept: the FMU holds a pointer to it
+            self._callbacks = _callbacks(self.log)  # kept: the FMU holds a pointer to it
             self._call("instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks))
         self.live = True
 
-    def _log2(self, env: Any, instance: Any, status: int, category: Any, message: Any) -> None:
-        self._keep(status, message)
-
     def _log3(self, env: Any, status: int, category: Any, message: Any) -> None:
-        self._keep(status, message)
-
-    def _keep(self, status: int, message: Any) -> None:
-        text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
-        self.log = [*self.log[-9:], text]  # called from C: must not raise
+        _keep(self.log, message)
 
     def _call(self, what: str, call: Any) -> Any:
         try:
@@ -346,6 +339,7 @@ class _Instance:
         if not self.live:
             return
         self.live = False
+        _LOGS.pop(id(self.log), None)
         try:
             self.fmu.terminate()
         except Exception:  # an instance that failed may refuse; it is freed all the same
@@ -356,8 +350,27 @@ class _Instance:
             self.log.append("freeInstance failed")
 
 
-def _callbacks(logger: Any) -> Any:
-    """FMI 2's callback functions with ``logger``, its printf-style message formatted."""
+# FMI 2 messages: FMPy's C proxy (which formats the printf-style message) keeps one Python
+# logger for the whole process, so one logger routes every instance's messages by the
+# componentEnvironment each instance's callbacks carry: the id of its log.
+_LOGS: dict[int, list[str]] = {}
+_LOGGER: list[Any] = []  # the one ctypes logger, made at first use, kept alive
+
+
+def _keep(log: list[str], message: Any) -> None:
+    """Called from C: must not raise. The last ten messages are kept."""
+    log.append(message.decode(errors="replace") if isinstance(message, bytes) else str(message))
+    del log[:-10]
+
+
+def _route(env: Any, instance: Any, status: int, category: Any, message: Any) -> None:
+    log = _LOGS.get(env or 0)
+    if log is not None:
+        _keep(log, message)
+
+
+def _callbacks(log: list[str]) -> Any:
+    """FMI 2's callback functions, the FMU's messages going to ``log``."""
     from fmpy import calloc, free
     from fmpy.fmi2 import (
         fmi2CallbackAllocateMemoryTYPE,
@@ -367,9 +380,13 @@ def _callbacks(logger: Any) -> Any:
     )
     from fmpy.logging import addLoggerProxy
 
+    if not _LOGGER:
+        _LOGGER.append(fmi2CallbackLoggerTYPE(_route))
+    _LOGS[id(log)] = log
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.logger = _LOGGER[0]
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = id(log)
     addLoggerProxy(ctypes.byref(cb))
     return cb

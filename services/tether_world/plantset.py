@@ -85,10 +85,8 @@ class Plants:
                 g.model.start(state[np.ix_(g.rows, g.cols)].copy(), g.ids)
             except Exception as exc:  # users' code, FMUs
                 self.close()  # the plants started so far
-                if isinstance(exc, SimulationError):
-                    raise
                 raise SimulationError(f"The plant {g.name} of {_who(g.ids)} could not start: "
-                                      f"{type(exc).__name__}: {exc}") from exc
+                                      f"{_said(exc)}") from exc
 
     def advance(self, state: FloatArray, control: FloatArray, dt: float,
                 tick: int) -> FloatArray:
@@ -102,11 +100,9 @@ class Plants:
             mine = state[np.ix_(g.rows, g.cols)]
             try:
                 nxt = np.asarray(g.model.advance(mine, u, dt), dtype=np.float64)
-            except SimulationError:
-                raise
             except Exception as exc:  # users' code, FMUs
                 raise SimulationError(f"Tick {tick}: the plant {g.name} of {_who(g.ids)} "
-                                      f"failed: {type(exc).__name__}: {exc}") from exc
+                                      f"failed: {_said(exc)}") from exc
             if nxt.shape != mine.shape or not np.all(np.isfinite(nxt)):
                 bad = (_who(g.ids) if nxt.shape != mine.shape else
                        _who([g.ids[r] for r in np.flatnonzero(~np.isfinite(nxt).all(axis=1))]))
@@ -132,6 +128,11 @@ class Plants:
                     print(f"tether: closing the plant {g.name} failed: "
                           f"{type(exc).__name__}: {exc}", file=sys.stderr)
                 g.model = None
+
+
+def _said(exc: Exception) -> str:
+    """An exception as a clause: Tether's own sentence, or its type and message."""
+    return str(exc) if isinstance(exc, SimulationError) else f"{type(exc).__name__}: {exc}"
 
 
 def _who(ids: tuple[str, ...] | list[str]) -> str:
