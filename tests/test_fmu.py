@@ -123,8 +123,8 @@ def test_a_failing_fmu_stops_the_run_naming_the_agent(fmus: Fmus) -> None:
 def test_a_start_the_fmu_cannot_take_is_refused(fmus: Fmus) -> None:
     plant = fmu_plant(fmus())
     del plant["params"]["starts"]  # the FMU starts at 0, the agents elsewhere
-    with pytest.raises(SimulationError, match="Agent a0: after initialisation the FMU .* "
-                       "output 'x' .* map the start"):
+    with pytest.raises(SimulationError, match=r"Agent a0: after initialisation the FMU .* "
+                       r"output 'x' .* map the start"):
         states(team(plant), CONTROL)
 
 

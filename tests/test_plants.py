@@ -5,6 +5,7 @@ agent's own state in readings, on both wires and in the run's arrays."""
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from typing import Any
 
@@ -20,6 +21,8 @@ from tether_bus.hostwire import batch_from, host_sensor_message
 from tether_core.dynamics import euler_step
 from tether_core.errors import ScenarioError
 from tether_core.plants import DoubleIntegrator, SingleIntegrator, Unicycle
+from tether_export.rundata import load_run
+from tether_export.to_parquet import trajectory_table
 from tether_orchestrator.inprocess import run_inprocess
 from tether_schemas.loading import parse_scenario
 from tether_schemas.wire import HostSensorMsg, SensorMsg
@@ -74,7 +77,8 @@ def test_the_paper_plants_step_as_euler_step_did_bit_for_bit() -> None:
 def test_double_integrator_euler_and_rk4_against_the_closed_form() -> None:
     # constant acceleration: RK4 is exact (a polynomial of degree 2), Euler is its
     # recursion x_k = x0 + k dt v0 + dt^2 a k (k - 1) / 2
-    p0, v0, a, dt, k = np.array([1.0, -2.0]), np.array([0.3, 0.7]), np.array([-0.4, 0.25]), 0.05, 200
+    p0, v0, a = np.array([1.0, -2.0]), np.array([0.3, 0.7]), np.array([-0.4, 0.25])
+    dt, k = 0.05, 200
     state = np.array([[*p0, 0.0, *v0]])
     plant = {name: DoubleIntegrator(DoubleIntegrator.Params(), integrator=name)
              for name in ("euler", "rk4")}
@@ -112,9 +116,9 @@ def unicycle_error(dt: float, integrator: str, t: float = 4.0) -> float:
 def test_rk4_converges_to_its_order_and_euler_to_its_own() -> None:
     rk4 = [unicycle_error(dt, "rk4") for dt in (0.2, 0.1, 0.05)]
     euler = [unicycle_error(dt, "euler") for dt in (0.2, 0.1, 0.05)]
-    for coarse, fine in zip(rk4, rk4[1:], strict=False):
+    for coarse, fine in itertools.pairwise(rk4):
         assert 13.0 < coarse / fine < 19.0  # 2^4 when dt halves
-    for coarse, fine in zip(euler, euler[1:], strict=False):
+    for coarse, fine in itertools.pairwise(euler):
         assert 1.7 < coarse / fine < 2.3  # 2^1
     assert rk4[-1] < 1e-6
 
@@ -253,6 +257,9 @@ def test_the_run_directory_and_the_tick_log_keep_the_whole_state(tmp_path: Any) 
     stored = read_run(tmp_path / "run")
     assert stored.state.tobytes() == plain.trajectory()["state"].tobytes()
     assert stored.state_names == ("x", "y", "theta", "vx", "vy")
+    table = trajectory_table(load_run(tmp_path / "run"))  # tether export --format parquet
+    vx = np.array(table.column("vx").to_pylist()).reshape(11, 3)
+    assert vx.tobytes() == plain.trajectory()["state"][:, :, 3].tobytes()
 
 
 def test_a_controller_reads_its_velocity_in_process(tmp_path: Any) -> None:

@@ -2,7 +2,8 @@
 co-simulation FMU: C compiled with gcc against the FMI headers inside the FMPy wheel
 (fmpy/c-code), zipped with its modelDescription.xml. No network, no other tool.
 
-    python examples/fmu/build_fmu.py OUT.fmu [--fmi 3.0]      # the good one
+    python examples/fmu/build_fmu.py                 # examples/fmu/double_integrator.fmu
+    python examples/fmu/build_fmu.py OUT.fmu --fmi 3.0
     python examples/fmu/build_fmu.py OUT.fmu --variant fails   # a broken one (tests)
 
 The model: parameters x0, y0, vx0, vy0 (the start, copied into the state when
@@ -208,7 +209,9 @@ def build_fmu(dest: str | Path, fmi: str = "2.0", variant: str = "ok",
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    parser.add_argument("out", type=Path, help="the .fmu file to write")
+    parser.add_argument("out", type=Path, nargs="?", default=HERE / "double_integrator.fmu",
+                        help="the .fmu file to write (default: examples/fmu/"
+                        "double_integrator.fmu, scenarios/fmu_formation.yaml's plant)")
     parser.add_argument("--fmi", choices=("2.0", "3.0"), default="2.0")
     parser.add_argument("--variant", choices=VARIANTS, default="ok")
     args = parser.parse_args()

@@ -29,6 +29,8 @@ class RunData:
     phi: np.ndarray  # (T-1, N): phi_i reported with control[k]
     series: dict[str, np.ndarray]  # metrics.npz without t: name -> (T,)
     events: tuple[EventMsg, ...]
+    own_names: tuple[str, ...] = ()  # the plants' state beyond x, y, theta
+    own: np.ndarray | None = None  # (T, N, E), NaN where an agent's plant lacks one
 
     @property
     def ticks(self) -> int:
@@ -38,9 +40,11 @@ class RunData:
 def load_run(path: Path) -> RunData:
     """Load ``path``; a RunDirectoryError (exit 2) if it is not a finished run directory."""
     run = read_run(path)
+    own_names = run.state_names[3:]
     return RunData(
         path=path, run_id=run.name,
         scenario_json=(path / SCENARIO_NAME).read_text(encoding="utf-8"),
         scene=Scene.from_scenario(run.scenario),
         agent_ids=run.agent_ids, t=run.t, pose=run.pose, control=run.control, phi=run.phi,
-        series=run.series, events=tuple(recorded_events(run)))
+        series=run.series, events=tuple(recorded_events(run)), own_names=own_names,
+        own=run.state[:, :, 3:] if own_names else None)

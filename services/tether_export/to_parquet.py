@@ -6,7 +6,9 @@ metrics in a second file.
 (float64). Row (k, i) holds pose k of agent i and the command agent i computed from
 reading k, applied from tick k to k + 1 (control[k] and phi[k] of trajectory.npz), so
 the last tick's control and phi are null; a NaN phi is a missed command, as in
-trajectory.npz. The metrics go to ``STEM.metrics.parquet`` beside it (default
+trajectory.npz. Plants with state beyond x, y, theta add a float64 column per state
+name (``vx``, ``vy``; ``state_NAME`` if the name is taken), NaN for agents whose plant
+has no such state. The metrics go to ``STEM.metrics.parquet`` beside it (default
 ``DIR/trajectory.metrics.parquet``): ``tick``, ``t`` and one float64 column per
 series of metrics.npz. Every value is the run directory's float64, bit for bit.
 The resolved scenario is in both files' schema metadata (key ``tether.scenario``).
@@ -56,6 +58,10 @@ def trajectory_table(run: RunData) -> Any:
         "control_1": padded(control[:, 1]),
         "phi": padded(run.phi),
     }
+    if run.own is not None:  # the plants' own state (vx, vy, ...), NaN where a plant lacks it
+        own = run.own.reshape(-1, len(run.own_names))
+        for j, name in enumerate(run.own_names):
+            columns[name if name not in columns else f"state_{name}"] = pa.array(own[:, j])
     return pa.table(columns, metadata=_metadata(run))
 
 
