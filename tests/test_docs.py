@@ -140,10 +140,14 @@ def test_python_block_compiles_and_runs(block: Block, tmp_path: Path,
 @pytest.mark.parametrize("block", blocks("toml"), ids=ids(blocks("toml")))
 def test_toml_block_names_what_exists(block: Block) -> None:
     from tether_agent.registry import load_class
+    from tether_plants.registry import load_class as load_plant
 
-    data = tomllib.loads(block.text)
-    for target in data["project"]["entry-points"]["tether.controllers"].values():
+    groups = tomllib.loads(block.text)["project"]["entry-points"]
+    assert set(groups) <= {"tether.controllers", "tether.dynamics"}, groups
+    for target in groups.get("tether.controllers", {}).values():
         load_class(target)
+    for target in groups.get("tether.dynamics", {}).values():
+        load_plant(target)
 
 
 # -- shell ------------------------------------------------------------------------------

@@ -18,12 +18,14 @@ from tether_agent.registry import choices
 from tether_bus.agentwire import reading_from, reading_of, sensor_payload
 from tether_bus.codec import decode, pack, unpack
 from tether_bus.hostwire import batch_from, host_sensor_message
+from tether_campaign.grid import cell_document, cells
 from tether_core.dynamics import euler_step
 from tether_core.errors import ScenarioError
 from tether_core.plants import DoubleIntegrator, SingleIntegrator, Unicycle
 from tether_export.rundata import load_run
 from tether_export.to_parquet import trajectory_table
 from tether_orchestrator.inprocess import run_inprocess
+from tether_recorder.scene import Scene
 from tether_schemas.loading import parse_scenario
 from tether_schemas.wire import HostSensorMsg, SensorMsg
 from tether_world.rundir import RunDirectory
@@ -285,3 +287,16 @@ def test_the_public_api_has_the_plants() -> None:
     assert issubclass(tether.DoubleIntegrator, tether.Dynamics)
     assert tether.Unicycle.heading and not tether.SingleIntegrator.heading
     assert tether.DoubleIntegrator(tether.DoubleIntegrator.Params()).own() == ("vx", "vy")
+
+
+def test_a_campaign_varies_a_plant_for_every_agent_that_has_it() -> None:
+    base = free_doc([{"id": f"a{k}", "dynamics": "point", "start": [float(k), 0.0]}
+                     for k in range(3)], plants={"point": {"use": "double_integrator"}})
+    grid = {"plants.point.params.max_accel": [0.5, 2.0]}
+    bounds = [parse_scenario(cell_document(base, cell)).plant(2).bounds()
+              for cell in cells(grid)]
+    assert bounds == [((-0.5, 0.5), (-0.5, 0.5)), ((-2.0, 2.0), (-2.0, 2.0))]
+    limited = free_doc([{"id": "u0", "start": [0.0, 0.0, 0.0],
+                         "dynamics": {"use": "unicycle", "params": {"max_speed": 1.0}}}])
+    assert Scene.from_scenario(parse_scenario(limited)).unicycle.tolist() == [True]  # arrows
+

@@ -94,7 +94,9 @@ class Scene:
             goal=goal,
             goal_heading=heading,
             informed=informed,
-            unicycle=np.array([a.dynamics == "unicycle" for a in scenario.agents], dtype=bool),
+            # every plant with a heading (a unicycle, limited or not, an FMU mapping theta)
+            unicycle=np.array([scenario.plant(i).heading for i in range(len(scenario.agents))],
+                              dtype=bool),
             starts=scenario.starts_array()[:, :2],
         )
 
