@@ -289,7 +289,7 @@ def test_the_public_api_has_the_plants() -> None:
     assert tether.DoubleIntegrator(tether.DoubleIntegrator.Params()).own() == ("vx", "vy")
 
 
-def test_a_campaign_varies_a_plant_for_every_agent_that_has_it() -> None:
+def test_a_campaign_varies_a_plant_and_the_scene_knows_its_heading() -> None:
     base = free_doc([{"id": f"a{k}", "dynamics": "point", "start": [float(k), 0.0]}
                      for k in range(3)], plants={"point": {"use": "double_integrator"}})
     grid = {"plants.point.params.max_accel": [0.5, 2.0]}

@@ -91,14 +91,20 @@ def _check_plants(s: Scenario, add: Add) -> dict[int, Plant]:
             add(Problem(format_path(("plants", name)),
                         f"{name!r} is the name of a built-in plant; name this one otherwise"))
     out: dict[int, Plant] = {}
+    by_name: dict[str, Plant] = {}  # most agents name a plant: one lookup per name
     for i, a in enumerate(s.agents):
         d = a.dynamics
+        if isinstance(d, str) and d in by_name:
+            out[i] = by_name[d]
+            continue
         if isinstance(d, str) and d in s.plants:
             where, whole = format_path(("plants", d)), False
         else:
             where, whole = f"agents[{i}].dynamics", isinstance(d, str)
         try:
             out[i] = s.plant(i)
+            if isinstance(d, str):
+                by_name[d] = out[i]
         except PlantProblem as exc:
             for sub, message in exc.problems:
                 add(Problem(where if whole or not sub else f"{where}.{sub}", message))
@@ -177,21 +183,21 @@ def _check_agents(s: Scenario, plants: dict[int, Plant], add: Add) -> dict[str, 
         plant = plants.get(i)
         if plant is None:
             continue
-        label = _label(s, i)
         if want is not None and plant.heading != want[0]:
+            label = _label(s, i)
             other = "with" if want[0] else "without"
             add(Problem(f"agents[{i}].dynamics",
                         f"a {s.task.kind} task needs {want[1]} agents, got {label} (or "
                         f"another plant {other} heading)"))
         n, form = _START_FORM[plant.heading]
         if a.start is not None and len(a.start) != n:
-            add(Problem(f"agents[{i}].start",
-                        f"expected {n} numbers {form} for a {label}, got {len(a.start)}"))
+            add(Problem(f"agents[{i}].start", f"expected {n} numbers {form} for a "
+                                              f"{_label(s, i)}, got {len(a.start)}"))
         for name in a.start_state:
             if name not in plant.own:
                 own = ", ".join(plant.own) or "none"
                 add(Problem(format_path(("agents", i, "start_state", name)),
-                            f"{label} has no state {name!r} beyond x, y, theta (its own: "
+                            f"{_label(s, i)} has no state {name!r} beyond x, y, theta (its own: "
                             f"{own}); x, y and theta start from start"))
     return index
 

@@ -74,13 +74,17 @@ def resolve_plant_paths(doc: dict[str, Any], folder: str) -> dict[str, Any]:
     out = doc
     agents, plants = doc.get("agents"), doc.get("plants")
     if isinstance(agents, list):
-        new = [{**a, "dynamics": resolved(a["dynamics"])}
-               if isinstance(a, dict) and "dynamics" in a else a for a in agents]
-        if any(x is not y and x != y for x, y in zip(new, agents, strict=True)):
+        new = list(agents)
+        for k, a in enumerate(agents):  # a name (most agents) has no params to resolve
+            if isinstance(a, dict) and isinstance(a.get("dynamics"), dict):
+                spec = resolved(a["dynamics"])
+                if spec is not a["dynamics"]:
+                    new[k] = {**a, "dynamics": spec}
+        if any(x is not y for x, y in zip(new, agents, strict=True)):
             out = {**out, "agents": new}
     if isinstance(plants, dict):
         fixed = {name: resolved(spec) for name, spec in plants.items()}
-        if fixed != plants:
+        if any(fixed[name] is not plants[name] for name in plants):
             out = {**out, "plants": fixed}
     return out
 

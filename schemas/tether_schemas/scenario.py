@@ -469,8 +469,8 @@ class Scenario(BaseModel):
         """Agent i's plant, checked (tether_plants.registry); PlantProblem if it is not
         one, which a checked scenario's never is."""
         use, params, integrator = self.dynamics_of(i)
-        return cached_plant(use, json.dumps(params), integrator,
-                            self.time.integrator)
+        text = json.dumps(params) if params else "{}"  # a name: no params (most agents)
+        return cached_plant(use, text, integrator, self.time.integrator)
 
     @property
     def state_names(self) -> tuple[str, ...]:
