@@ -189,6 +189,15 @@ def test_the_scenario_says_what_is_wrong_with_a_plant() -> None:
     assert "no state 'omega'" in found["agents[3].start_state.omega"]
     assert "steps itself" in found["agents[4].dynamics.integrator"]
     assert "built-in plant" in found["plants.unicycle"]
+    typos = free_doc([{"id": "a0", "dynamics": {"use": "unicycle", "integrater": "rk4"},
+                       "start": [0.0, 0.0, 0.0]},
+                      {"id": "a1", "dynamics": 5, "start": [1.0, 0.0]}],
+                     plants={"p": {"use": "unicycle", "parms": {}}})
+    found = problems(typos)  # one branch of the union, and no branch name in the path
+    assert "did you mean 'integrator'?" in found["agents[0].dynamics.integrater"]
+    assert "expected a plant's name" in found["agents[1].dynamics"]
+    assert "did you mean 'params'?" in found["plants.p.parms"]
+    assert len(found) == 3
 
 
 def test_a_controller_is_refused_for_another_plant() -> None:

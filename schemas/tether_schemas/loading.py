@@ -106,7 +106,8 @@ def parse_scenario(data: object, source: str = "") -> Scenario:
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as e:
-        problems = list(dict.fromkeys(_problem(err) for err in e.errors()))  # dedupe
+        errors = _one_branch(e.errors())
+        problems = list(dict.fromkeys(_problem(err) for err in errors))  # dedupe
         raise ScenarioInvalid(problems, source) from None
     problems = check_scenario(scenario)
     if problems:
@@ -289,7 +290,41 @@ def _got(value: object) -> str:
 
 def _section(loc: tuple[str | int, ...]) -> type[BaseModel] | None:
     key = tuple(int if isinstance(part, int) else part for part in loc)
-    return _SECTIONS.get(key)
+    found = _SECTIONS.get(key)
+    for k, part in enumerate(key):  # a mapping's key (plants.NAME): str in the pattern
+        if found is None and isinstance(part, str) and k:
+            found = _SECTIONS.get((*key[:k], str, *key[k + 1:]))
+    return found
+
+
+# The branches of a plant's union (a name, or {use, params, integrator}) in pydantic's loc.
+_NAME_BRANCH, _SPEC_BRANCH = "constrained-str", "DynamicsSpec"
+
+
+def _one_branch(errors: list[ErrorDetails]) -> list[ErrorDetails]:
+    """A plant's errors of the branch its value is meant for (a mapping: a spec; else a
+    name), with the branch's name taken out of the path."""
+    out = []
+    for err in errors:
+        loc = tuple(err["loc"])
+        for branch in (_NAME_BRANCH, _SPEC_BRANCH):
+            if branch in loc:
+                k = loc.index(branch)
+                mapping = isinstance(err.get("input"), dict) or k + 1 < len(loc)
+                if (branch == _SPEC_BRANCH) != mapping:
+                    break
+                err = {**err, "loc": loc[:k] + loc[k + 1:]}
+                if branch == _NAME_BRANCH and err["type"] in ("string_type",
+                                                              "string_pattern_mismatch"):
+                    err = {**err, "type": "value_error", "ctx": {"error": (
+                        f"expected a plant's name (e.g. double_integrator, or "
+                        f"package.module:ClassName) or a mapping {{use, params, "
+                        f"integrator}}; got {_got(err.get('input'))}")}}
+                out.append(err)
+                break
+        else:
+            out.append(err)
+    return out
 
 
 def _problem(err: ErrorDetails) -> Problem:

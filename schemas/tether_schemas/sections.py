@@ -5,8 +5,8 @@ Error messages name the keys a section takes ("did you mean 'fiedler_every'?",
 Reading them off the models, rather than listing them by hand, means a new
 section cannot be forgotten (``metrics:`` once was).
 
-A location pattern is pydantic's ``loc`` with list positions as ``int`` and a
-discriminated union's tag in place: ``("time",)``, ``("agents", int)``,
+A location pattern is pydantic's ``loc`` with list positions as ``int``, a mapping's
+keys as ``str`` and a discriminated union's tag in place: ``("time",)``, ``("agents", int)``,
 ``("task", "formation")``, ``("faults", int, "delay")``.
 """
 
@@ -54,6 +54,8 @@ def _models(annotation: Any, loc: Loc, tagged: bool) -> Iterator[tuple[Loc, type
                                                      for m in meta))
     elif origin is list:
         yield from _models(get_args(annotation)[0], (*loc, int), False)
+    elif origin is dict:  # a mapping's values (plants.NAME): any key, marked str
+        yield from _models(get_args(annotation)[1], (*loc, str), False)
     elif origin in (Union, types.UnionType):
         for member in get_args(annotation):
             yield from _models(member, loc, tagged)

@@ -161,7 +161,8 @@ class $Class(tether.Controller["$Class.Params"]):
         gain: float = Field(default=0.5, gt=0, description="Consensus gain (1/s).")
         max_speed: float = Field(default=1.0, gt=0, description="Speed limit (m/s).")
 
-    dynamics: ClassVar[tuple[str, ...]] = ("single_integrator",)  # or "unicycle": [v, w]
+    # or "unicycle": [v, w]; "double_integrator": [ax, ay], its velocity in reading.own
+    dynamics: ClassVar[tuple[str, ...]] = ("single_integrator",)
 
     def __init__(self, agent: tether.AgentInfo, params: $Class.Params) -> None:
         super().__init__(agent, params)  # self.agent, self.params

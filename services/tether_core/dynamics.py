@@ -1,4 +1,7 @@
-"""Agent kinematics and the integrator: forward Euler with zero-order hold.
+"""The paper's two plants under forward Euler with zero-order hold, in one function: the
+integrator Tether had before plants were plug-ins (tether_core.plants), kept as the
+reference its built-in ``single_integrator`` and ``unicycle`` are tested against, bit
+for bit (tests/test_plants.py).
 
 q[k+1] = q[k] + dt * f(q[k], u[k]) for every agent, in agent order (DESIGN.md).
 Single integrators: (x, y) += dt * u, theta stays 0. Unicycles: (x, y) +=

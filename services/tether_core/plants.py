@@ -146,10 +146,6 @@ def _limit(value: float | None) -> tuple[float, float]:
     return (-math.inf, math.inf) if value is None else (-value, value)
 
 
-Limit = Field(None, gt=0, description="Saturation of the control's absolute value; none if "
-              "null.")
-
-
 class SingleIntegrator(Dynamics["SingleIntegrator.Params"]):
     """x' = u: the paper's formation agents. Control [ux, uy] (m/s)."""
 
