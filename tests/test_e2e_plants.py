@@ -49,8 +49,10 @@ def mixed_team(fmu: Path) -> dict[str, Any]:
         ]}
 
 
-@pytest.mark.parametrize("flags", [(), ("--agents-per-process", "3", "--wire", "per-host")],
-                         ids=["per-agent", "per-host"])
+@pytest.mark.parametrize("flags", [
+    pytest.param((), id="per-agent"),
+    pytest.param(("--agents-per-process", "3", "--wire", "per-host"), id="per-host",
+                 marks=pytest.mark.slow)])
 def test_a_team_of_plants_runs_distributed_as_in_process(fmus: Fmus, tmp_path: Path,
                                                          flags: tuple[str, ...]) -> None:
     doc = mixed_team(fmus("ok", "3.0"))
