@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from pydantic import BaseModel, ValidationError
 from pydantic_core import ErrorDetails
 
 from tether_core.errors import PlacementError, Problem, ScenarioError, ScenarioInvalid
+from tether_plants.registry import resolve_paths
 
 from .checks import check_scenario, format_path
 from .faults import FAULT_KINDS
@@ -49,9 +51,42 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def read_document(path: str | Path) -> dict[str, Any]:
-    """The file's top-level mapping, unvalidated (for tools that edit it, e.g. sweeps)."""
+    """The file's top-level mapping, unvalidated (for tools that edit it, e.g. sweeps), with
+    the plants' file paths (an FMU's) made absolute against the file's folder."""
     source = str(path)
-    return _as_mapping(_read(Path(path), source), source)
+    doc = _as_mapping(_read(Path(path), source), source)
+    return resolve_plant_paths(doc, str(Path(path).resolve().parent))
+
+
+def resolve_plant_paths(doc: dict[str, Any], folder: str) -> dict[str, Any]:
+    """``doc`` with every plant spec's file paths absolute against ``folder``
+    (Dynamics.resolve_paths), a copy where anything changes; what is not a spec is left
+    to validation."""
+
+    def resolved(spec: object) -> object:
+        if (isinstance(spec, dict) and isinstance(spec.get("use"), str)
+                and isinstance(spec.get("params"), dict)):
+            params = resolve_paths(spec["use"], spec["params"], folder)
+            if params != spec["params"]:
+                return {**spec, "params": params}
+        return spec
+
+    out = doc
+    agents, plants = doc.get("agents"), doc.get("plants")
+    if isinstance(agents, list):
+        new = list(agents)
+        for k, a in enumerate(agents):  # a name (most agents) has no params to resolve
+            if isinstance(a, dict) and isinstance(a.get("dynamics"), dict):
+                spec = resolved(a["dynamics"])
+                if spec is not a["dynamics"]:
+                    new[k] = {**a, "dynamics": spec}
+        if any(x is not y for x, y in zip(new, agents, strict=True)):
+            out = {**out, "agents": new}
+    if isinstance(plants, dict):
+        fixed = {name: resolved(spec) for name, spec in plants.items()}
+        if any(fixed[name] is not plants[name] for name in plants):
+            out = {**out, "plants": fixed}
+    return out
 
 
 def validate_file(path: str | Path) -> list[Problem]:
@@ -64,12 +99,15 @@ def validate_file(path: str | Path) -> list[Problem]:
 
 
 def parse_scenario(data: object, source: str = "") -> Scenario:
-    """Validate, check and resolve already-parsed data (a mapping)."""
-    data = _as_mapping(data, source)
+    """Validate, check and resolve already-parsed data (a mapping); a plant's relative file
+    path is taken relative to the working directory (a file's, by :func:`load_scenario`,
+    relative to its folder)."""
+    data = resolve_plant_paths(_as_mapping(data, source), os.getcwd())
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as e:
-        problems = list(dict.fromkeys(_problem(err) for err in e.errors()))  # dedupe
+        errors = _one_branch(e.errors())
+        problems = list(dict.fromkeys(_problem(err) for err in errors))  # dedupe
         raise ScenarioInvalid(problems, source) from None
     problems = check_scenario(scenario)
     if problems:
@@ -252,7 +290,41 @@ def _got(value: object) -> str:
 
 def _section(loc: tuple[str | int, ...]) -> type[BaseModel] | None:
     key = tuple(int if isinstance(part, int) else part for part in loc)
-    return _SECTIONS.get(key)
+    found = _SECTIONS.get(key)
+    for k, part in enumerate(key):  # a mapping's key (plants.NAME): str in the pattern
+        if found is None and isinstance(part, str) and k:
+            found = _SECTIONS.get((*key[:k], str, *key[k + 1:]))
+    return found
+
+
+# The branches of a plant's union (a name, or {use, params, integrator}) in pydantic's loc.
+_NAME_BRANCH, _SPEC_BRANCH = "constrained-str", "DynamicsSpec"
+
+
+def _one_branch(errors: list[ErrorDetails]) -> list[ErrorDetails]:
+    """A plant's errors of the branch its value is meant for (a mapping: a spec; else a
+    name), with the branch's name taken out of the path."""
+    out = []
+    for err in errors:
+        loc = tuple(err["loc"])
+        for branch in (_NAME_BRANCH, _SPEC_BRANCH):
+            if branch in loc:
+                k = loc.index(branch)
+                mapping = isinstance(err.get("input"), dict) or k + 1 < len(loc)
+                if (branch == _SPEC_BRANCH) != mapping:
+                    break
+                err = {**err, "loc": loc[:k] + loc[k + 1:]}
+                if branch == _NAME_BRANCH and err["type"] in ("string_type",
+                                                              "string_pattern_mismatch"):
+                    err = {**err, "type": "value_error", "ctx": {"error": (
+                        f"expected a plant's name (e.g. double_integrator, or "
+                        f"package.module:ClassName) or a mapping {{use, params, "
+                        f"integrator}}; got {_got(err.get('input'))}")}}
+                out.append(err)
+                break
+        else:
+            out.append(err)
+    return out
 
 
 def _problem(err: ErrorDetails) -> Problem:
