@@ -243,8 +243,7 @@ def test_a_service_that_dies_at_start_is_named_with_its_host_and_log(tmp_path: P
         up = subprocess.run([DEPLOY, "up", "hosts.yaml", str(scenario), "-q"],
                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
         assert up.returncode == 1
-        assert "tether-deploy: the run failed: host b: agent-r" in up.stderr
-        assert "is not running" in up.stderr
+        assert "tether-deploy: host b: agent-r" in up.stderr and "is not running" in up.stderr
         assert "No such file" in up.stderr  # the log's last lines: zenoh's error
         assert "stopping what this run started" in up.stdout
         wait_until(lambda: processes_under(tmp_path) == [], 15, "every service to be stopped")

@@ -227,8 +227,9 @@ def test_valid_messages_round_trip_bit_for_bit(case: tuple[type[BaseModel], dict
                                                 ) -> None:
     model, data = case
     msg = decode(pack(data), model)
-    assert bits(msg.model_dump()) == bits(data)
-    assert pack(msg.model_dump()) == pack(data)
+    # (optional fields a sender leaves out, such as a command's message, stay out)
+    assert bits(msg.model_dump(exclude_unset=True)) == bits(data)
+    assert pack(msg.model_dump(exclude_unset=True)) == pack(data)
 
 
 @settings(max_examples=300)
