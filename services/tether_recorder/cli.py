@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the resolved scenario (default: DIR/scenario.json)")
     parser.add_argument("--rrd", type=Path, default=None, metavar="FILE",
                         help="where to write the recording (default: DIR/recording.rrd)")
-    add_viewer_arguments(parser)
+    add_viewer_arguments(parser, foxglove=True)
     add_zenoh_arguments(parser)
 
 
@@ -42,6 +42,10 @@ def main(args: argparse.Namespace) -> int:
         viewer = ViewerOptions.from_args(args)
     except ValueError as exc:
         print(f"tether recorder: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.from_run is not None and viewer.foxglove:
+        print("tether recorder: --viewer foxglove streams a live run; a finished one is "
+              f"served by `tether view {args.from_run} --foxglove`", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.from_run is not None:
         from tether_recorder.offline import record_run_dir

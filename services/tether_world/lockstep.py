@@ -177,6 +177,7 @@ class LockStep:
         self.last = control
         sim.advance(control, phi)
         self.mail = None
+        sim.links = None
         if not sim.done:
             self._hand_out()  # the agents work on k+1 while we measure it
         sim.message_counts = self.router.counts()
@@ -191,6 +192,7 @@ class LockStep:
         so that an orchestrator on another machine can report the run without reading
         the run directory)."""
         sim = self.sim
+        sim.close()  # the plants' resources (an FMU's instances): the state stays
         metrics = finish_metrics(sim, wall, status, mode=mode)
         metrics.update(missed_deadlines=self.missed, stop_reason=reason,
                        faults=self.plan.counts, controller_errors=self.counts["controller_errors"],
@@ -218,6 +220,7 @@ class LockStep:
         self.mail = mail = self.router.mail(sim.tick, faults.no_reading)
         if len(mail):
             readings = with_mail(readings, mail, sim.agent_ids)
+            sim.links = (mail.sender, mail.recipient)
             if self.rundir is not None:
                 self.rundir.log_mail(sim.tick, mail)
         self.agents.send(readings, faults)
