@@ -163,13 +163,15 @@ class TetherParallelEnv(ParallelEnv):  # type: ignore[misc]
         self._observation_space = spaces.Box(low, high, dtype=np.float64)
         boxes: dict[str, Any] = {}
         rows_low, rows_high = [], []
-        for a in self._base.agents:
-            lo, hi = self.action.bounds(a.dynamics)
-            if a.dynamics not in boxes:
-                boxes[a.dynamics] = spaces.Box(lo, hi, dtype=np.float64)
+        kinds = [self._base.plant(k).kind for k in range(len(self._base.agents))]
+        for kind in kinds:
+            lo, hi = self.action.bounds(kind)
+            if kind not in boxes:
+                boxes[kind] = spaces.Box(lo, hi, dtype=np.float64)
             rows_low.append(lo)
             rows_high.append(hi)
-        self._action_spaces = {a.id: boxes[a.dynamics] for a in self._base.agents}
+        self._action_spaces = {a.id: boxes[kind] for a, kind in zip(self._base.agents, kinds,
+                                                                    strict=True)}
         self._low, self._high = np.array(rows_low), np.array(rows_high)
         self._next_seed = self._base.seed if seed is None else _seed(seed)
         self._episode: Episode | None = None

@@ -46,10 +46,12 @@ class Renderer:
         informed = set(getattr(scenario.task, "informed", ()))
         colours = ["tab:orange" if a in informed else "tab:blue" for a in sim.agent_ids]
         self.dots = ax.scatter(np.zeros(sim.n), np.zeros(sim.n), s=18, c=colours, zorder=3)
+        # every plant with a heading (a unicycle, limited or not, an FMU mapping theta)
+        self.heading = np.array([scenario.plant(i).heading for i in range(sim.n)], dtype=float)
         self.arrows = (ax.quiver(np.zeros(sim.n), np.zeros(sim.n), np.zeros(sim.n),
                                  np.zeros(sim.n), angles="xy", scale_units="xy",
                                  scale=1.0, width=0.004, color="tab:blue", zorder=3)
-                       if sim.unicycle.any() else None)
+                       if self.heading.any() else None)
         self.arrow = 0.06 * r
 
     def frame(self, sim: Simulation) -> np.ndarray:
@@ -66,7 +68,7 @@ class Renderer:
             self.desired.set_color([GREEN if u else RED for u in up.tolist()])
         if self.arrows is not None:
             theta = sim.pose[:, 2]
-            length = self.arrow * sim.unicycle  # none for the single integrators of a team
+            length = self.arrow * self.heading  # none for plants without a heading
             self.arrows.set_offsets(pos)
             self.arrows.set_UVC(length * np.cos(theta), length * np.sin(theta))
         self.canvas.draw()  # type: ignore[no-untyped-call]
