@@ -44,7 +44,10 @@ def test_measurements_and_report(tmp_path: Path) -> None:
 def test_the_plan_covers_every_figure() -> None:
     steps = plan([20, 1000], 4, [10000], quick=False)
     groups = {g for g, _ in steps}
-    assert groups == {"uf", "scale", "big", "sensing", "memory", "messages"}
+    assert groups == {"uf", "scale", "big", "sensing", "memory", "messages", "learn"}
+    # issue 23: the environment over uf_formation and 1000 agents, random and MLP actions
+    env = [s for g, s in steps if g == "learn"]
+    assert {s.get("n") for s in env} == {None, 1000} and any(s.get("policy") for s in env)
     # issue 21: uf_formation and the largest per-host run again, with messages
     talk = [s for g, s in steps if g == "messages"]
     assert [s.get("n") for s in talk] == [None, 1000] and all(s["messages"] == 64 for s in talk)

@@ -40,6 +40,24 @@ def test_the_distributed_run_takes_the_envs_actions(tmp_path: Path, flags: tuple
         assert (run / "messages.log").exists()
 
 
+def test_a_plug_in_plants_policy_reads_its_own_state_over_the_bus(tmp_path: Path) -> None:
+    """Double integrators on the per-host wire: reading.own (vx, vy) crosses the bus in
+    the host batch, and the policy's actions are the environment's, bit for bit."""
+    from test_learn_env import double_integrators
+
+    observation = te.Observation(neighbors=3, obstacles=0, own=("vx", "vy"))
+    action = te.Action()
+    mlp = random_mlp(observation.size, seed=4, out=action.size)
+    path = te.save_mlp(tmp_path / "policy.npz", mlp.layers, observation=observation,
+                       action=action)
+    env = te.parallel_env(double_integrators(1.5), observation=observation, action=action,
+                          terminate_on=())
+    expected, _ = rollout(env, mlp.act, 5)
+    run = run_document(policy_document(env, path), tmp_path, "--no-recorder",
+                       "--agents-per-process", "3", "--wire", "per-host")
+    same_bits(expected, np.load(run / "trajectory.npz"), ("pose", "control", "state"))
+
+
 @pytest.mark.slow
 def test_the_example_trains_and_its_policy_loads(tmp_path: Path) -> None:
     out = subprocess.run(

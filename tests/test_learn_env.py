@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
@@ -230,3 +231,44 @@ def test_without_the_learn_extra_the_error_names_it() -> None:
     assert out.returncode == 0, out.stderr
     assert "learn" in out.stdout and "pettingzoo" in out.stdout
     assert "deploy/install.sh learn" in out.stdout
+
+
+def double_integrators(seconds: float) -> dict[str, Any]:
+    doc: dict[str, Any] = yaml.safe_load(
+        (ROOT / "scenarios" / "double_integrator_formation.yaml").read_text())
+    doc["time"]["duration"] = seconds
+    return doc
+
+
+def test_a_plug_in_plant_gets_its_bounds_and_its_own_state(tmp_path: Path) -> None:
+    """A team of double integrators: the action box is the plant's own bounds (max_accel
+    2), the observation ends with reading.own (the start velocities of d0), and the
+    episode is the in-process run of the policy controller, bit for bit."""
+    observation = te.Observation(neighbors=3, obstacles=0, own=("vx", "vy"))
+    action = te.Action(max_control=0.5)
+    mlp, path = policy_file(tmp_path, observation, action)
+    env = te.parallel_env(double_integrators(2.0), observation=observation, action=action,
+                          terminate_on=())
+    box = env.action_space("d0")
+    assert box.low.tolist() == [-2.0, -2.0] and box.high.tolist() == [2.0, 2.0]
+    obs, _ = env.reset(seed=3)
+    assert observation.names()[-2:] == ["own.vx", "own.vy"]
+    assert obs["d0"][-2:].tolist() == [0.4, -0.2] and obs["d1"][-2:].tolist() == [0.0, 0.0]
+    expected, seen = rollout(env, mlp.act, 3)
+    assert np.abs(np.stack(seen)[1:, :, -2:]).max() > 0  # the velocities move
+    sim, outcome = run_inprocess(parse_scenario(policy_document(env, path)))
+    assert outcome.status == "completed"
+    same_bits(sim.trajectory(), expected)
+
+
+def test_a_users_reward_reads_the_plants_whole_state() -> None:
+    def speed(prev: te.State, now: te.State, agent: str) -> float:
+        assert prev.state is not None and now.state is not None
+        k, vx = now.agent_ids.index(agent), now.state_names.index("vx")
+        return float(now.state[k, vx] - prev.state[k, vx])
+
+    env = te.parallel_env(double_integrators(1.0), reward=speed, terminate_on=())
+    env.reset(seed=1)
+    _, rewards, *_ = env.step({a: np.array([1.0, 0.0]) for a in env.agents})
+    # vx' = vx + dt * ax (dt 0.05): every agent's vx grew by 0.05
+    assert rewards == pytest.approx({a: 0.05 for a in env.possible_agents})

@@ -176,8 +176,9 @@ def test_the_action_clip_per_dynamics() -> None:
     assert low.tolist() == [-0.5, -0.5, -1.0]
     got = action.clip(np.array([[2.0, -2.0, 0.3], [np.nan, 0.1, 5.0]]), low, high)
     assert got[0].tolist() == [0.5, -0.5, 0.3] and math.isnan(got[1, 0])
-    with pytest.raises(InputError, match="no action bounds for double_integrator"):
-        action.bounds("double_integrator")
+    # any other plant: its own finite bounds, else +-max_control
+    low, high = action.bounds("double_integrator", ((-2.0, 2.0), (-math.inf, math.inf)))
+    assert low.tolist() == [-2.0, -1.0, -1.0] and high.tolist() == [2.0, 1.0, 1.0]
 
 
 @pytest.mark.parametrize(("dtype", "tolerance"), [(np.float64, 1e-13), (np.float32, 1e-5)])

@@ -6,20 +6,25 @@ both apply, so that the control a policy's output becomes is the same float64s i
 * unicycle: v (m/s) in [-max_speed, max_speed] ([0, max_speed] without ``reverse``),
   w (rad/s) in [-max_turn_rate, max_turn_rate];
 
+* any other plant (a double integrator, a plug-in): its two controls, each within the
+  plant's own bounds where it declares finite ones, else within [-max_control, max_control];
+
 then, with ``messages: m > 0``, m numbers in [-1, 1] sent to the neighbours as a list
 (tether.Command's message), which their observation reads with ``messages: m``.
 
-Another kind of plant adds its row to ``CONTROL_BOUNDS``.
+A kind of plant whose action bounds are not its control's bounds adds its row to
+``CONTROL_BOUNDS``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from tether_core.errors import InputError
+from tether_core.plants import UNBOUNDED, Bounds
 
 MAX_MESSAGE_FLOATS = 64
 
@@ -34,6 +39,10 @@ class Action(BaseModel):
                              "integrator, and of a unicycle's linear speed v (m/s).")
     max_turn_rate: float = Field(default=2.0, gt=0, le=1e6,
                                  description="Bound of a unicycle's turn rate w (rad/s).")
+    max_control: float = Field(default=1.0, gt=0, le=1e6,
+                               description="Bound of each control of any other plant (a "
+                               "double integrator's ax, ay) where the plant declares no "
+                               "finite bound of its own.")
     reverse: bool = Field(default=True, description="Whether a unicycle may drive "
                           "backwards (v down to -max_speed; else from 0).")
     messages: int = Field(default=0, ge=0, le=MAX_MESSAGE_FLOATS,
@@ -44,15 +53,16 @@ class Action(BaseModel):
     def size(self) -> int:
         return 2 + self.messages
 
-    def bounds(self, dynamics: str) -> tuple[np.ndarray, np.ndarray]:
-        """Low and high of the action of an agent of this dynamics (InputError for a kind
-        that has no bounds here)."""
+    def bounds(self, dynamics: str, plant: Bounds = UNBOUNDED
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Low and high of the action of an agent of this dynamics, whose plant saturates
+        its controls to ``plant`` (AgentInfo.bounds)."""
         control = CONTROL_BOUNDS.get(dynamics)
-        if control is None:
-            raise InputError(f"There are no action bounds for {dynamics} agents (known: "
-                             f"{', '.join(sorted(CONTROL_BOUNDS))}); a learned policy cannot "
-                             "drive them yet.")
-        low, high = control(self)
+        if control is not None:
+            low, high = control(self)
+        else:
+            low = [lo if math.isfinite(lo) else -self.max_control for lo, _ in plant]
+            high = [hi if math.isfinite(hi) else self.max_control for _, hi in plant]
         return (np.array([*low, *[-1.0] * self.messages]),
                 np.array([*high, *[1.0] * self.messages]))
 

@@ -161,11 +161,12 @@ class TetherParallelEnv(ParallelEnv):  # type: ignore[misc]
         self.agents: list[str] = []
         low, high = (np.asarray(b, dtype=np.float64) for b in self.encoder.bounds())
         self._observation_space = spaces.Box(low, high, dtype=np.float64)
-        boxes: dict[str, Any] = {}
+        boxes: dict[Any, Any] = {}
         rows_low, rows_high = [], []
-        kinds = [self._base.plant(k).kind for k in range(len(self._base.agents))]
+        plants = [self._base.plant(k) for k in range(len(self._base.agents))]
+        kinds = [(p.kind, p.bounds()) for p in plants]
         for kind in kinds:
-            lo, hi = self.action.bounds(kind)
+            lo, hi = self.action.bounds(*kind)
             if kind not in boxes:
                 boxes[kind] = spaces.Box(lo, hi, dtype=np.float64)
             rows_low.append(lo)

@@ -13,7 +13,10 @@ R_s and clipped to ``[-clip, clip]``:
 * the ``obstacles`` nearest obstacles in range, each ``x, y, present``;
 * the vector to the nearest point of the workspace boundary, ``x, y``;
 * the agent's own heading, ``cos, sin``;
-* its own position ``x, y`` and ``informed`` (1): informed agents only, zeros otherwise.
+* its own position ``x, y`` and ``informed`` (1): informed agents only, zeros otherwise;
+* with ``own: [vx, vy, ...]``, those entries of its ``reading.own`` (its plant's state
+  beyond x, y, theta: a double integrator's velocity), in the plant's units, clipped to
+  ``[-clip, clip]``; 0 where its plant has no such state.
 
 With ``frame: body`` every vector (neighbours, obstacles, boundary, position) is turned
 into the agent's own axes (x ahead, y to the left), which suits unicycles.
@@ -58,6 +61,10 @@ class Observation(BaseModel):
     messages: int = Field(default=0, ge=0, le=MAX_MESSAGE_FLOATS,
                           description="Numbers of each encoded neighbour's last message "
                           "(a list of numbers) put in its slot, with a 'heard' flag; 0: none.")
+    own: tuple[str, ...] = Field(
+        default=(), max_length=MAX_SLOTS, strict=False,  # a saved policy's list reads back
+        description="Names of the agent's own plant state (reading.own: vx, vy, ...) put "
+        "at the end of the row, in the plant's units; 0 where its plant has no such state.")
     clip: float = Field(default=10.0, gt=0, le=1e6,
                         description="Lengths (in sensing radii) and message numbers are "
                         "clipped to [-clip, clip].")
@@ -71,7 +78,7 @@ class Observation(BaseModel):
 
     @property
     def size(self) -> int:
-        return self.neighbors * self.slot + 3 * self.obstacles + 2 + 2 + 3
+        return self.neighbors * self.slot + 3 * self.obstacles + 2 + 2 + 3 + len(self.own)
 
     def names(self) -> list[str]:
         """The name of every entry of a row, in order."""
@@ -84,7 +91,7 @@ class Observation(BaseModel):
         for j in range(self.obstacles):
             out += [f"obstacle{j}.{f}" for f in ("x", "y", "present")]
         return [*out, "boundary.x", "boundary.y", "heading.cos", "heading.sin",
-                "position.x", "position.y", "informed"]
+                "position.x", "position.y", "informed", *(f"own.{n}" for n in self.own)]
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Each entry's low and high: ±clip for lengths and message numbers, ±1 for
@@ -100,11 +107,13 @@ class Observation(BaseModel):
 
     def encode(self, reading: Reading, sensing_radius: float) -> np.ndarray:
         """One agent's row, (1, size)."""
-        return self.encode_rows(rows_of_reading(reading, self.messages > 0), sensing_radius)
+        return self.encode_rows(rows_of_reading(reading, self.messages > 0, self.own),
+                                sensing_radius)
 
     def encode_batch(self, batch: BatchReading, sensing_radius: float) -> np.ndarray:
         """The rows of a batch of readings, (n, size)."""
-        return self.encode_rows(rows_of_batch(batch, self.messages > 0), sensing_radius)
+        return self.encode_rows(rows_of_batch(batch, self.messages > 0, self.own),
+                                sensing_radius)
 
     def encode_rows(self, rows: Rows, sensing_radius: float) -> np.ndarray:
         n = len(rows.heading)
@@ -148,6 +157,8 @@ class Observation(BaseModel):
             out[known, base + 4] = np.clip(x / r_s, -lim, lim)
             out[known, base + 5] = np.clip(y / r_s, -lim, lim)
             out[known, base + 6] = 1.0
+        if rows.own is not None:
+            out[:, base + 7 :] = np.clip(rows.own, -lim, lim)
         return out
 
     def _turned(self, v: np.ndarray, c: np.ndarray,
@@ -217,16 +228,32 @@ class Rows:
     informed: np.ndarray
     position: np.ndarray
     neighbor_messages: Sequence[Any] | None = None
+    own: np.ndarray | None = None  # (n, len(names asked)): 0 where a plant has none
 
 
-def rows_of_batch(batch: BatchReading, messages: bool = False) -> Rows:
+def rows_of_batch(batch: BatchReading, messages: bool = False,
+                  own: Sequence[str] = ()) -> Rows:
     return Rows(batch.starts, batch.neighbor_rel.reshape(-1, 2), batch.neighbor_heading,
                 batch.obstacle_starts, batch.obstacle_rel.reshape(-1, 2),
                 batch.boundary.reshape(-1, 2), batch.heading, batch.informed,
-                batch.position.reshape(-1, 2), _batch_messages(batch) if messages else None)
+                batch.position.reshape(-1, 2), _batch_messages(batch) if messages else None,
+                _batch_own(batch, own) if own else None)
 
 
-def rows_of_reading(reading: Reading, messages: bool = False) -> Rows:
+def _batch_own(batch: BatchReading, names: Sequence[str]) -> np.ndarray:
+    out = np.zeros((batch.n, len(names)))
+    if batch.own is None:
+        return out
+    column = {name: j for j, name in enumerate(batch.own_names)}
+    for k, name in enumerate(names):
+        if name in column:
+            values = batch.own[:, column[name]]
+            out[:, k] = np.where(np.isnan(values), 0.0, values)
+    return out
+
+
+def rows_of_reading(reading: Reading, messages: bool = False,
+                    own: Sequence[str] = ()) -> Rows:
     k, m = len(reading.neighbor_ids), len(reading.obstacle_rel)
     position = reading.position
     heard = None
@@ -244,7 +271,8 @@ def rows_of_reading(reading: Reading, messages: bool = False) -> Rows:
         informed=np.array([position is not None]),
         position=(np.zeros((1, 2)) if position is None
                   else np.asarray(position, dtype=np.float64).reshape(1, 2)),
-        neighbor_messages=heard)
+        neighbor_messages=heard,
+        own=np.array([[float(reading.own.get(name, 0.0)) for name in own]]) if own else None)
 
 
 def _batch_messages(batch: BatchReading) -> list[Any] | None:

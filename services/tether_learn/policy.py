@@ -134,11 +134,14 @@ class Policy(Controller[PolicyParams]):
     (docs/learning.md)."""
 
     Params: ClassVar[type[PolicyParams]] = PolicyParams
+    #: The built-in plants; for a plug-in plant subclass it and name the plant's kind.
+    dynamics: ClassVar[tuple[str, ...]] = ("single_integrator", "unicycle",
+                                           "double_integrator")
 
     def __init__(self, agent: AgentInfo, params: PolicyParams) -> None:
         super().__init__(agent, params)
         self.model, self.observation, self.action = params.resolved()
-        self.low, self.high = self.action.bounds(agent.dynamics)
+        self.low, self.high = self.action.bounds(agent.dynamics, agent.bounds)
 
     def encode(self, reading: Reading) -> np.ndarray:
         """The observation row (1, size) of a reading (override for your own encoder)."""
@@ -155,7 +158,7 @@ class Policy(Controller[PolicyParams]):
         model is the NumPy MLP (whose rows do not depend on each other); else one by one."""
         first = controllers[0]
         same = all(c.params is first.params and c.agent.dynamics == first.agent.dynamics
-                   and type(c).encode is Policy.encode for c in controllers)
+                   and c.agent.bounds == first.agent.bounds and type(c).encode is Policy.encode for c in controllers)
         if not (same and isinstance(first.model, MLP)):
             return super().step_batch(controllers, batch)
         x = first.observation.encode_batch(_batch_data(batch), first.agent.sensing_radius)

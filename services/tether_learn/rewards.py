@@ -82,6 +82,8 @@ class State:
     edges_up: np.ndarray  # (W,) bool: within the sensing radius
     contact: np.ndarray  # (N,) bool
     edge_error: np.ndarray  # (N,): a formation's E_i (zeros for other tasks)
+    state_names: tuple[str, ...] = ("x", "y", "theta")  # the columns of state
+    state: np.ndarray | None = None  # (N, S): every plant's whole state (vx, vy, ...)
 
 
 UserReward = Callable[[State, State, str], float]
@@ -105,7 +107,8 @@ class Rewarder:
         return State(tick=sim.tick, t=sim.t, agent_ids=sim.agent_ids, pose=sim.pose,
                      pairs=sim.pairs, connected=bool(sim.series.rows["connected"][-1]),
                      edges=sim.watched, edges_up=sim.edge_up.copy(),
-                     contact=self._contact(), edge_error=self._edge_errors(sim.pose))
+                     contact=self._contact(), edge_error=self._edge_errors(sim.pose),
+                     state_names=tuple(sim.state_names), state=sim.state)
 
     def _contact(self) -> np.ndarray:
         sim, d = self.sim, self.distance
