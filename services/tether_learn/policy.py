@@ -158,7 +158,8 @@ class Policy(Controller[PolicyParams]):
         model is the NumPy MLP (whose rows do not depend on each other); else one by one."""
         first = controllers[0]
         same = all(c.params is first.params and c.agent.dynamics == first.agent.dynamics
-                   and c.agent.bounds == first.agent.bounds and type(c).encode is Policy.encode for c in controllers)
+                   and c.agent.bounds == first.agent.bounds
+                   and type(c).encode is Policy.encode for c in controllers)
         if not (same and isinstance(first.model, MLP)):
             return super().step_batch(controllers, batch)
         x = first.observation.encode_batch(_batch_data(batch), first.agent.sensing_radius)
