@@ -59,6 +59,7 @@ class Plants:
             use, params, integrator = scenario.dynamics_of(i)
             members.setdefault((use, json.dumps(params), integrator), []).append(i)
         self.groups = []
+        ids = scenario.agent_ids  # a tuple built per call: once, not per agent
         for rows in members.values():
             plant = scenario.plant(rows[0])
             (lo0, hi0), (lo1, hi1) = plant.bounds()
@@ -68,7 +69,7 @@ class Plants:
                 np.array([column[n] for n in plant.state], dtype=np.intp),
                 np.array([lo0, lo1]) if bounded else None,
                 np.array([hi0, hi1]) if bounded else None,
-                tuple(scenario.agent_ids[i] for i in rows)))
+                tuple(ids[i] for i in rows)))
         self.started = False
 
     @property
