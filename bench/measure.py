@@ -271,6 +271,14 @@ def env_rate(spec: dict[str, Any]) -> dict[str, Any]:
 KINDS = {"run": tether_run, "bare": bare, "sensing": sensing, "env": env_rate}
 
 
+USAGE = ("usage: python bench/measure.py SPEC: one measurement of bench/suite.py's plan, "
+         "SPEC its JSON, e.g. '{\"kind\": \"run\", \"mode\": \"inprocess\", \"task\": "
+         "\"formation\", \"n\": 100}'; kinds: " + ", ".join(KINDS))
+
+
 if __name__ == "__main__":
+    if len(sys.argv) != 2 or sys.argv[1] in ("-h", "--help"):
+        print(USAGE, file=sys.stderr)
+        sys.exit(2)
     request = json.loads(sys.argv[1])
     print(json.dumps(KINDS[request["kind"]](request)))
