@@ -110,6 +110,17 @@ def _world(run: str, sends: list[tuple[str, bytes]], answers: str, expect: int, 
     return 0
 
 
+def _agent_command() -> bytes:
+    return pack({"kind": "command", "tick": 0, "control": [0.0, 0.0], "phi": 0.0})
+
+
+def agent_message_sizes(scenario: Scenario) -> tuple[int, int]:
+    """Bytes of the per-agent wire's largest tick-0 sensor message and of a command: what
+    the peers' loops (bench/peers.py) send."""
+    sim = Simulation(scenario)
+    return max(len(pack(sensor_message(r))) for r in sim.readings()), len(_agent_command())
+
+
 def bare_rate(scenario: Scenario, per_process: int, wire: str, recorder: bool,
               ticks: int) -> float:
     """Ticks per second of the bare loop with ``scenario``'s traffic: agents in processes
@@ -129,7 +140,7 @@ def bare_rate(scenario: Scenario, per_process: int, wire: str, recorder: bool,
                  for h, lo, hi in host_groups(ids, per_process)]
         answers, expect = keys.all_host_commands(run), len(groups)
     else:
-        reply = pack({"kind": "command", "tick": 0, "control": [0.0, 0.0], "phi": 0.0})
+        reply = _agent_command()
         groups = [[(keys.sensor(run, a), keys.command(run, a), reply) for a in members]
                   for members in agent_groups(ids, per_process)]
         sends = [(keys.sensor(run, a), pack(sensor_message(r)))

@@ -268,7 +268,22 @@ def env_rate(spec: dict[str, Any]) -> dict[str, Any]:
             "ticks": steps, "agents": len(ids)}
 
 
-KINDS = {"run": tether_run, "bare": bare, "sensing": sensing, "env": env_rate}
+def peer(spec: dict[str, Any]) -> dict[str, Any]:
+    """Issue 25: a co-simulation peer's bare loop (bench/peers.py) with the scenario's
+    agents, ticks and per-agent message sizes."""
+    from bare import agent_message_sizes
+    from peers import peer_rate
+    from tether_schemas.loading import parse_scenario
+
+    scenario = parse_scenario(scenario_doc(spec))
+    sensor, command = agent_message_sizes(scenario)
+    rate = peer_rate(spec["peer"], len(scenario.agent_ids), scenario.time.ticks, sensor,
+                     command, core=spec.get("core", "ipc"))
+    return {"rate": rate, "agents": len(scenario.agent_ids), "ticks": scenario.time.ticks,
+            "sensor_bytes": sensor, "command_bytes": command}
+
+
+KINDS = {"run": tether_run, "bare": bare, "sensing": sensing, "env": env_rate, "peer": peer}
 
 
 if __name__ == "__main__":

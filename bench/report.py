@@ -31,7 +31,8 @@ def markdown(results: dict[str, Any]) -> str:
     lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB, Linux "
              f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
              f"{results['when']}; `{results['command']}`.", ""]
-    lines += _targets(results) + _uf(results) + _messages(results) + _learn(results)
+    lines += _targets(results) + _uf(results) + _peers(results) + _messages(results)
+    lines += _learn(results)
     lines += _scale(results)
     lines += _big(results)
     lines += _sensing(results)
@@ -80,7 +81,12 @@ def _targets(results: dict[str, Any]) -> list[str]:
     uf = _rate(_find(results, "uf", kind="run", mode="distributed", recorder=None))
     uf_bare = _rate(_find(results, "uf", kind="bare", recorder=None))
     rows.append(("uf_formation, 20 agent processes: vs its bare loop", uf, uf_bare, 0.6))
-    lines = ["**Targets** (issue 16; each figure against its reference in this same run):", "",
+    fastest = _fastest_peer(results)
+    if fastest:  # issue 25
+        rows.append((f"uf_formation, 20 agent processes: vs the fastest peer's bare loop "
+                     f"({_peer_name(fastest)})", uf, _rate(fastest), 2.0))
+    lines = ["**Targets** (issues 16 and 25; each figure against its reference in this same "
+             "run):", "",
              "| figure | value | target | met |", "|---|---|---|---|"]
     for label, value, reference, target in rows:
         figure = value if reference is None else (value / reference if value and reference
@@ -109,6 +115,44 @@ def _uf(results: dict[str, Any]) -> list[str]:
         f"Start-up until the first tick: {_fmt(rec.get('startup_s'), 2)} s with the recorder; "
         f"recorder overhead {_overhead(_rate(norec), _rate(rec))}.", "",
     ]
+
+
+def _peer_name(row: dict[str, Any]) -> str:
+    spec = row["spec"]
+    return "HELICS, " + spec.get("core", "ipc") + " core" if spec["peer"] == "helics" else "Mosaik"
+
+
+def _fastest_peer(results: dict[str, Any]) -> dict[str, Any]:
+    rows = [r for r in results["rows"] if r["group"] == "peers" and _rate(r)]
+    return max(rows, key=lambda r: float(r["rate"]), default={})
+
+
+def _peers(results: dict[str, Any]) -> list[str]:
+    """Issue 25: the bare loops of two co-simulation peers against Tether's, this run."""
+    rows = [r for r in results["rows"] if r["group"] == "peers"]
+    if not rows:
+        return []
+    uf = _rate(_find(results, "uf", kind="run", mode="distributed", recorder=None))
+    bare = _rate(_find(results, "uf", kind="bare", recorder=None))
+    lines = ["**Co-simulation peers** (issue 25: the bare lock-step loops of HELICS "
+             f"{_version_of(results, 'helics')} and Mosaik {_version_of(results, 'mosaik')} "
+             "with uf_formation's processes: a world and one process per agent, one round "
+             f"trip per step, {rows[0].get('ticks', '—')} steps, Tether's per-agent message "
+             f"sizes ({rows[0].get('sensor_bytes', '—')} B out, "
+             f"{rows[0].get('command_bytes', '—')} B back); nothing computed; each measured "
+             "between two of the uf rows above, in this run):", "",
+             "| loop | steps/s | uf_formation distributed / it | Tether's bare loop / it |",
+             "|---|---|---|---|",
+             f"| Tether, distributed uf_formation, no recorder | {_fmt(uf)} | 1.00 | "
+             f"{_ratio(bare, uf)} |",
+             f"| Tether, bare Zenoh loop, no sink | {_fmt(bare)} | {_ratio(uf, bare)} | 1.00 |"]
+    lines += [f"| {_peer_name(r)}, bare loop | {_fmt(_rate(r))} | {_ratio(uf, _rate(r))} | "
+              f"{_ratio(bare, _rate(r))} |" for r in rows]
+    return [*lines, ""]
+
+
+def _version_of(results: dict[str, Any], package: str) -> str:
+    return str(results["machine"].get(package, "?"))
 
 
 def _messages(results: dict[str, Any]) -> list[str]:

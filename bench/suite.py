@@ -3,12 +3,16 @@
     python bench/suite.py                 # the full suite (about 3 min on 2 cores)
     python bench/suite.py --repeat 3 --out bench/results   # the README's table (9 min)
     python bench/suite.py --quick         # small sizes, a smoke test (~1 min)
+    python bench/suite.py --only uf peers # uf_formation against HELICS's and Mosaik's loops
 
 Measures, on the machine it runs on, each figure in a fresh process:
 
 * ``uf``: the bare Zenoh lock-step loop with uf_formation's processes and
   messages (20 agent processes, a state sink standing in for the recorder),
   the distributed run with and without the recorder, and the in-process run;
+* ``peers``: the bare lock-step loops of HELICS (ipc, tcp and zmq cores) and Mosaik
+  with the same processes and ticks (bench/peers.py; the ``bench`` extra), each
+  run between two ``uf`` rows;
 * ``scale``: generated grid formations (and rendezvous) of N agents over P
   agent-host processes, per-agent and per-host wire, each against the bare
   loop with the same processes and messages, with the recorder on; and the
@@ -37,7 +41,10 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from peers import missing, missing_message  # noqa: E402
 from report import markdown, plot  # noqa: E402
+
+GROUPS = ("uf", "peers", "messages", "learn", "scale", "big", "sensing", "memory")
 
 
 def measure(spec: dict[str, Any]) -> dict[str, Any]:
@@ -72,17 +79,26 @@ def duration_for(n: int) -> float:
 
 
 Step = tuple[str, dict[str, Any]]  # (table group, measurement spec)
+PEER_CORES = ("ipc", "tcp", "zmq")  # HELICS's: shared memory (its fastest here), sockets
 
 
 def plan(sizes: list[int], hosts: int, big: list[int], quick: bool) -> list[Step]:
     uf = {"file": "scenarios/uf_formation.yaml"}
     if quick:
         uf = {"task": "formation", "n": 20, "duration": 2.0}
-    steps: list[Step] = [
+    # Issue 25: the peers' bare loops with uf_formation's processes and ticks, each next
+    # to one of Tether's uf rows, so that a drift in the machine's load reaches both.
+    peers: list[Step] = [("peers", {"kind": "peer", "peer": "helics", "core": core, **uf})
+                         for core in PEER_CORES] + [("peers", {"kind": "peer",
+                                                                "peer": "mosaik", **uf})]
+    ours: list[Step] = [
         ("uf", {"kind": "bare", **uf, "recorder": True}),
         ("uf", {"kind": "bare", **uf}),
         ("uf", {"kind": "run", "mode": "distributed", **uf, "recorder": True}),
         ("uf", {"kind": "run", "mode": "distributed", **uf}),
+    ]
+    steps: list[Step] = [s for pair in zip(ours, peers, strict=True) for s in pair]
+    steps += [
         ("uf", {"kind": "run", "mode": "inprocess", **uf}),
         # the same run, every agent sending a 64-byte message every tick (issue 21)
         ("messages", {"kind": "run", "mode": "distributed", **uf, "messages": 64}),
@@ -159,7 +175,8 @@ def machine() -> dict[str, Any]:
                 if line.startswith("MemTotal")), 0)
     return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "memory_mb": mem,
             "python": platform.python_version(), "numpy": np.__version__,
-            "zenoh": _version("eclipse-zenoh"), "kernel": platform.release()}
+            "zenoh": _version("eclipse-zenoh"), "kernel": platform.release(),
+            "helics": _version("helics"), "mosaik": _version("mosaik")}
 
 
 def main() -> int:
@@ -180,10 +197,17 @@ def main() -> int:
                         help="agent counts of the largest runs (default 10000)")
     parser.add_argument("--repeat", type=int, default=1, metavar="K",
                         help="run every measurement K times and keep the median (default 1)")
+    parser.add_argument("--only", nargs="+", default=None, metavar="GROUP",
+                        choices=GROUPS, help="measure only these groups of the table "
+                        f"({', '.join(GROUPS)}; default all)")
     args = parser.parse_args()
     sizes = args.sizes or ([20, 60] if args.quick else [20, 100, 300, 1000])
     big = args.big if args.big is not None else ([200] if args.quick else [10000])
-    steps = plan(sizes, args.hosts, big, args.quick)
+    steps = [s for s in plan(sizes, args.hosts, big, args.quick)
+             if args.only is None or s[0] in args.only]
+    if any(group == "peers" for group, _ in steps) and (gone := missing()):
+        print(f"{missing_message(gone)} Measuring the rest without them.", flush=True)
+        steps = [s for s in steps if s[0] != "peers"]
     if args.out is None:  # a smoke run must not replace the reference results
         args.out = Path("runs") / time.strftime("bench-%Y%m%d-%H%M%S")
     args.out.mkdir(parents=True, exist_ok=True)
