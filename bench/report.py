@@ -31,12 +31,13 @@ def markdown(results: dict[str, Any]) -> str:
     lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB, Linux "
              f"{m['kernel']}, Python {m['python']}, numpy {m['numpy']}, zenoh {m['zenoh']}; "
              f"{results['when']}; `{results['command']}`.", ""]
-    lines += _targets(results) + _uf(results) + _peers(results) + _messages(results)
-    lines += _learn(results)
-    lines += _scale(results)
-    lines += _big(results)
-    lines += _sensing(results)
-    lines += _memory(results) + _equality(results)
+    measured = {r["group"] for r in results["rows"]}  # (suite.py --only: some groups)
+    sections = [("uf", _uf), ("peers", _peers), ("messages", _messages), ("learn", _learn),
+                ("scale", _scale), ("big", _big), ("sensing", _sensing), ("memory", _memory)]
+    lines += _targets(results)
+    for group, section in sections:
+        lines += section(results) if group in measured else []
+    lines += _equality(results)
     return "\n".join(lines) + "\n"
 
 
