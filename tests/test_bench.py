@@ -104,13 +104,15 @@ def test_a_peers_loop_runs_and_reports_a_rate(peer: dict[str, str]) -> None:
 
 @pytest.mark.e2e
 @pytest.mark.parametrize("peer", [PEERS[0], PEERS[3]], ids=["helics", "mosaik"])
-def test_a_killed_launcher_leaves_no_peer_process(peer: dict[str, str]) -> None:
+def test_a_killed_launcher_leaves_no_peer_process(peer: dict[str, str],
+                                                  tmp_path: Path) -> None:
     """The federates and simulators die with the process that started them, even one
     killed with SIGKILL in the middle of the loop."""
     require_module("helics" if peer["peer"] == "helics" else "mosaik")
     spec = {"kind": "peer", **peer, "task": "formation", "n": 3, "duration": 10000.0}
     launcher = subprocess.Popen([sys.executable, str(ROOT / "bench" / "measure.py"),
-                                 json.dumps(spec)], cwd=ROOT, stdout=subprocess.DEVNULL)
+                                 json.dumps(spec)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                env=os.environ | {"TMPDIR": str(tmp_path)})  # its logs
     try:
         wait_until(lambda: len(_peer_processes()) == 4, 60, "the world and 3 agents")
         launcher.send_signal(signal.SIGKILL)
