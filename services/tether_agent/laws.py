@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import Field
 
 from tether_agent.api import AgentInfo, Batch, Command, Controller, P, Params, Reading, batch_data
+from tether_core import controllers as core
 from tether_core.controllers import SMALL_BATCH, FormationController, RendezvousController
 from tether_core.formation import FormationParams
 from tether_core.formation_batch import FormationBatch
@@ -40,10 +41,15 @@ class _PaperLaw(Controller[P]):
         return self._step_plain(reading.sensor_reading())
 
     def _step_plain(self, reading: SensorReading) -> Command:
-        """:meth:`step` on the sensor's own reading (tether_agent.team takes this way
-        for the paper's laws: the public Reading's arrays would go back to floats)."""
-        c = self.law.step(reading)
+        """:meth:`step` on the sensor's own reading (the public Reading's arrays would go
+        back to floats)."""
+        c = self._law_command(reading)
         return Command(c.control, c.phi)
+
+    def _law_command(self, reading: SensorReading) -> core.Command:
+        """The law's own command for the sensor's reading (tether_agent.team takes this
+        way for the paper's laws, and checks it as it checks a :class:`Command`)."""
+        return self.law.step(reading)
 
     @classmethod
     def step_batch(cls, controllers: Sequence[Self],
@@ -119,9 +125,9 @@ class Rendezvous(_PaperLaw[RendezvousParamsModel]):
         self._batch: RendezvousBatch | None = None
         self._held = False
 
-    def _step_plain(self, reading: SensorReading) -> Command:
+    def _law_command(self, reading: SensorReading) -> core.Command:
         self._reclaim()
-        return super()._step_plain(reading)
+        return super()._law_command(reading)
 
     def _reclaim(self) -> None:
         """Take the robot's memory back from its batch law, to step on its own."""

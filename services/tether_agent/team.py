@@ -93,9 +93,9 @@ class Team:
         controller = self.controllers[k]
         try:
             if getattr(controller, "_plain", False):  # the paper's laws (laws.py)
-                command = controller._step_plain(reading)  # type: ignore[attr-defined]
-            else:
-                command = controller.step(Reading.of(reading))
+                return self._plain_checked(
+                    k, reading.tick, controller._law_command(reading))  # type: ignore[attr-defined]
+            command = controller.step(Reading.of(reading))
         except Exception as exc:
             return self._error(k, exc)
         return self._checked(k, reading.tick, command)
@@ -238,6 +238,18 @@ class Team:
                                      f"control {command.control!r}, phi {command.phi!r}")
         message, error = self._message(command.message)
         return core.Command(tick, (control[0], control[1]), phi, message, error)
+
+    def _plain_checked(self, k: int, tick: int, c: core.Command) -> core.Command | Failure:
+        """A law's own command as :meth:`_checked` takes its :class:`Command` (control,
+        phi, no message): as it is when it holds two floats and a float, all finite (one
+        sum: an inf or NaN makes it non-finite; an overflow only takes the long way)."""
+        control, phi = c.control, c.phi
+        if (type(control) is tuple and len(control) == 2 and type(control[0]) is float
+                and type(control[1]) is float and type(phi) is float and c.tick == tick
+                and c.message is None and not c.message_error
+                and math.isfinite(control[0] + control[1] + phi)):
+            return c
+        return self._checked(k, tick, Command(control, phi))
 
     def _error(self, k: int, exc: BaseException, batch: int = 0) -> Failure:
         """The failure of agent k's controller (``batch``: of a step_batch of that many

@@ -17,9 +17,14 @@ only ever skip work, never change an answer.
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
+import struct
 from collections.abc import Sequence
 from typing import Any
+
+import msgpack
 
 from tether_bus.codec import decode, pack, pack_message, pack_with_raw, raw_map, unpack
 from tether_core.controllers import Command
@@ -73,8 +78,29 @@ def sensor_payload(r: SensorReading) -> bytes:
 
 
 def sensor_payloads(b: BatchReading, agent_ids: Sequence[str]) -> list[bytes]:
-    """The packed SensorMsg of every agent of ``b`` (``agent_ids``: the scenario's ids)."""
-    return [sensor_payload(r) for r in b.readings(agent_ids)]
+    """The packed SensorMsg of every agent of ``b`` (``agent_ids``: the scenario's ids).
+
+    A batch without messages and own states (each tick of most runs) goes straight from
+    its lists to the messages, in :func:`sensor_message`'s order (the same bytes), with
+    no SensorReading on the way and one packer for all of them."""
+    if b.message_starts is not None or b.own is not None:
+        return [sensor_payload(r) for r in b.readings(agent_ids)]
+    ids = [agent_ids[j] for j in b.neighbor.tolist()]
+    rel, heading = b.neighbor_rel.tolist(), b.neighbor_heading.tolist()
+    obstacles = b.obstacle_rel.tolist()
+    starts, ostarts = b.starts.tolist(), b.obstacle_starts.tolist()
+    boundary, own, where = b.boundary.tolist(), b.heading.tolist(), b.position.tolist()
+    informed = b.informed.tolist()
+    put = msgpack.Packer(use_bin_type=True).pack  # (this thread's own: a Packer has a buffer)
+    tick, t = b.tick, b.t
+    out = []
+    for r in range(b.n):
+        lo, hi, olo, ohi = starts[r], starts[r + 1], ostarts[r], ostarts[r + 1]
+        out.append(put({"kind": "sensor", "tick": tick, "t": t, "neighbor_ids": ids[lo:hi],
+                        "neighbor_rel": rel[lo:hi], "neighbor_heading": heading[lo:hi],
+                        "obstacle_rel": obstacles[olo:ohi], "boundary": boundary[r],
+                        "heading": own[r], "position": where[r] if informed[r] else None}))
+    return out
 
 
 def _packed_messages(messages: dict[str, Any]) -> dict[str, bytes]:
@@ -102,27 +128,62 @@ def reading_from(msg: SensorMsg) -> SensorReading:
 def reading_of(payload: bytes) -> SensorReading:
     """``reading_from(decode(payload, SensorMsg))``, faster for well-formed messages."""
     d = unpack(payload)
-    messages = d.pop("messages", {}) if type(d) is dict else None
-    own = d.pop("own", {}) if type(d) is dict else None
-    if (type(d) is dict and d.keys() == _SENSOR_KEYS and d["kind"] == "sensor"
-            and type(messages) is dict and len(messages) <= MAX_MESSAGES
-            and all(type(s) is str for s in messages)
-            and type(own) is dict and len(own) <= MAX_OWN
-            and all(type(k) is str and _number(v) for k, v in own.items())):
-        ids, rel, heading = d["neighbor_ids"], d["neighbor_rel"], d["neighbor_heading"]
-        position = d["position"]
-        if (_tick(d["tick"]) and _number(d["t"]) and _number(d["heading"])
-                and type(ids) is list and all(type(j) is str for j in ids)
-                and _pairs(rel) and type(heading) is list and all(_number(h) for h in heading)
-                and same_lengths(ids, rel, heading)
-                and _pairs(d["obstacle_rel"]) and _pair(d["boundary"])
-                and (position is None or _pair(position))):
-            return SensorReading(tick=d["tick"], t=d["t"], neighbor_ids=tuple(ids),
-                                 neighbor_rel=rel, neighbor_heading=heading,
-                                 obstacle_rel=d["obstacle_rel"], boundary=d["boundary"],
-                                 heading=d["heading"], position=position,
-                                 messages=_packed_messages(messages), own=own)
-    return reading_from(decode(payload, SensorMsg))
+    reading = _fast_reading(d) if type(d) is dict else None
+    return reading if reading is not None else reading_from(decode(payload, SensorMsg))
+
+
+def _fast_reading(d: dict[str, Any]) -> SensorReading | None:
+    """The reading of a message of exactly the shape the world sends, else None.
+
+    Every tick of every agent comes this way, so the checks work on whole lists at once
+    (the set of the items' types, one sum for finiteness: any inf or NaN makes it
+    non-finite; so may an overflow of finite values, which then just takes the slow
+    way) instead of a Python call per number.
+    """
+    messages = d.pop("messages", _MISSING)
+    own = d.pop("own", _MISSING)
+    if d.keys() != _SENSOR_KEYS or d["kind"] != "sensor":
+        return None
+    messages = {} if messages is _MISSING else messages
+    own = {} if own is _MISSING else own
+    tick, ids, rel, heading = d["tick"], d["neighbor_ids"], d["neighbor_rel"], d["neighbor_heading"]
+    obstacles, boundary, position = d["obstacle_rel"], d["boundary"], d["position"]
+    if not (type(tick) is int and 0 <= tick <= MAX_TICK and type(ids) is list
+            and type(rel) is list and type(heading) is list and type(obstacles) is list
+            and type(boundary) is list and len(boundary) == 2
+            and same_lengths(ids, rel, heading) and type(messages) is dict
+            and len(messages) <= MAX_MESSAGES and type(own) is dict and len(own) <= MAX_OWN):
+        return None
+    if (ids and {*map(type, ids)} != _STR) or (messages and {*map(type, messages)} != _STR) or (
+            own and {*map(type, own)} != _STR):
+        return None
+    pairs = rel + obstacles
+    if pairs and ({*map(type, pairs)} != _LIST or {*map(len, pairs)} != _TWO):
+        return None
+    floats = [d["t"], d["heading"], *boundary, *heading, *_chain(pairs), *own.values()]
+    if position is not None:
+        if type(position) is not list or len(position) != 2:
+            return None
+        floats += position
+    if {*map(type, floats)} != _FLOAT or not _isfinite(sum(floats)):
+        return None
+    reading = _new(SensorReading)
+    # (the frozen dataclass's __init__ sets each field through object.__setattr__)
+    reading.__dict__.update(tick=tick, t=d["t"], neighbor_ids=tuple(ids), neighbor_rel=rel,
+                            neighbor_heading=heading, obstacle_rel=obstacles,
+                            boundary=boundary, heading=d["heading"], position=position,
+                            messages=_packed_messages(messages) if messages else {}, own=own)
+    return reading
+
+
+_MISSING: Any = object()
+_STR, _LIST, _FLOAT, _TWO = {str}, {list}, {float}, {2}
+_chain = itertools.chain.from_iterable
+_new = object.__new__
+# _fast_reading sets every field of a SensorReading itself.
+assert {f.name for f in dataclasses.fields(SensorReading)} == {
+    "tick", "t", "neighbor_ids", "neighbor_rel", "neighbor_heading", "obstacle_rel",
+    "boundary", "heading", "position", "messages", "own"}, "SensorReading's fields changed"
 
 
 # -- agent -> world ----------------------------------------------------------------------
@@ -139,8 +200,36 @@ def command_message(c: Command) -> dict[str, Any]:
 def command_payload(c: Command) -> bytes:
     """The packed CommandMsg, its message's bytes spliced in as they are."""
     if c.message is None:
-        return pack(command_message(c))
+        return _plain_command(c) or pack(command_message(c))
     return pack_with_raw(command_message(c), {"message": c.message})
+
+
+def _plain_command(c: Command) -> bytes | None:
+    """:func:`pack` of the command_message of a command without message or error (each
+    agent's every tick), as msgpack lays its bytes out; None for any other."""
+    tick, (x, y), phi = c.tick, c.control, c.phi
+    if (c.message_error or type(tick) is not int or not 0 <= tick <= MAX_TICK
+            or type(x) is not float or type(y) is not float or type(phi) is not float):
+        return None
+    # The tick as msgpack packs an int: a positive fixint, else a uint 8, 16 or 32.
+    layout, head = (_COMMAND[0] if tick < 0x80 else _COMMAND[1] if tick < 0x100
+                    else _COMMAND[2] if tick < 0x10000 else _COMMAND[3])
+    return layout.pack(head, tick, _CONTROL, x, 0xCB, y, _PHI, phi)
+
+
+_CONTROL = b"\xa7control\x92\xcb"
+_PHI = b"\xa3phi\xcb"
+
+
+def _command_layout(tick_head: bytes, tick_format: str) -> tuple[struct.Struct, bytes]:
+    """The bytes of {"kind": "command", "tick": k, "control": [x, y], "phi": phi}, floats
+    as float 64, the tick with the given msgpack head and struct format: (layout, head)."""
+    head = b"\x84\xa4kind\xa7command\xa4tick" + tick_head
+    return struct.Struct(f">{len(head)}s{tick_format}{len(_CONTROL)}sdBd{len(_PHI)}sd"), head
+
+
+_COMMAND = (_command_layout(b"", "B"), _command_layout(b"\xcc", "B"),
+            _command_layout(b"\xcd", "H"), _command_layout(b"\xce", "I"))
 
 
 # The world's bound on a message's packed size (network.max_message_bytes), for readers
