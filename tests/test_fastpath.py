@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -16,9 +17,11 @@ from tether_bus.agentwire import (
     command_from,
     command_message,
     command_of,
+    command_payload,
     reading_from,
     reading_of,
     sensor_message,
+    sensor_payload,
     sensor_payloads,
 )
 from tether_bus.codec import decode, pack
@@ -112,3 +115,39 @@ def test_a_non_finite_or_non_float_neighbour_is_not_taken_as_it_is(bad: Any) -> 
     message["neighbor_rel"] = [[bad, 0.0], *message["neighbor_rel"][1:]]
     payload = pack(message)
     assert same(fast_reading(payload), slow_reading(payload))
+
+
+NUMBERS = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-3, 3))
+
+
+# (each edge of msgpack's int sizes, and past the wire's last tick)
+@given(st.one_of(st.sampled_from([0, 127, 128, 255, 256, 65535, 65536, 10**9, 10**9 + 1, -1]),
+                 st.integers(0, 10**9 + 1)),
+       NUMBERS, NUMBERS, NUMBERS, st.sampled_from(["", "too big"]))
+def test_a_command_packs_to_the_bytes_of_its_message(tick: int, x: Any, y: Any, phi: Any,
+                                                    error: str) -> None:
+    command = Command(tick, (x, y), phi, message_error=error)
+    try:
+        want: Any = pack(command_message(command))
+    except (OverflowError, ValueError) as exc:
+        want = type(exc)
+    try:
+        got: Any = command_payload(command)
+    except (OverflowError, ValueError) as exc:
+        got = type(exc)
+    assert got == want
+
+
+def test_readings_with_messages_and_own_states_pack_as_their_messages() -> None:
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "unicycle_rendezvous.yaml"))
+    batch = sim.read_batch()
+    n = batch.n
+    with_both = dataclasses.replace(
+        batch.with_messages(np.arange(n + 1, dtype=np.intp), np.zeros(n, dtype=np.intp),
+                            [pack(k) for k in range(n)]),
+        own_names=("vx",), own=np.ones((n, 1)))
+    for b in (batch, with_both):
+        assert sensor_payloads(b, sim.agent_ids) == [sensor_payload(r)
+                                                     for r in b.readings(sim.agent_ids)]
+        assert [reading_of(p) for p in sensor_payloads(b, sim.agent_ids)] == b.readings(
+            sim.agent_ids)
