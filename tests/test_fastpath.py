@@ -151,3 +151,20 @@ def test_readings_with_messages_and_own_states_pack_as_their_messages() -> None:
                                                      for r in b.readings(sim.agent_ids)]
         assert [reading_of(p) for p in sensor_payloads(b, sim.agent_ids)] == b.readings(
             sim.agent_ids)
+
+
+@pytest.mark.parametrize("field", ["x", "y", "phi"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 1, True, None])
+def test_a_command_not_of_finite_floats_is_not_taken_as_it_is(field: str, bad: Any) -> None:
+    values = {"x": 1.0, "y": 2.0, "phi": 0.5} | {field: bad}
+    payload = pack({"kind": "command", "tick": 300, "control": [values["x"], values["y"]],
+                    "phi": values["phi"]})
+    try:
+        want: Any = command_from(decode(payload, CommandMsg))
+    except WireError:
+        want = WireError
+    try:
+        got: Any = command_of(payload)
+    except WireError:
+        got = WireError
+    assert same(got, want)

@@ -286,7 +286,17 @@ def answer_of(payload: bytes, limit: int = NO_LIMIT) -> Command | NoCommand:
 
 
 def _fast_command(d: Any, limit: int) -> Command | None:
-    if type(d) is not dict or d.keys() - _OPTIONAL_COMMAND_KEYS != _COMMAND_KEYS:
+    if type(d) is not dict:
+        return None
+    if d.keys() == _COMMAND_KEYS:  # no message, no error: every agent's every tick, mostly
+        tick, control, phi = d["tick"], d["control"], d["phi"]
+        if (type(tick) is int and 0 <= tick <= MAX_TICK and type(control) is list
+                and len(control) == 2 and type(x := control[0]) is float
+                and type(y := control[1]) is float and type(phi) is float
+                and _isfinite(x + y + phi) and d["kind"] == "command"):  # (see _fast_reading)
+            return Command(tick, (x, y), phi)
+        return None
+    if d.keys() - _OPTIONAL_COMMAND_KEYS != _COMMAND_KEYS:
         return None
     error = d.get("message_error", "")
     if (d["kind"] == "command" and _tick(d["tick"]) and _pair(d["control"])
