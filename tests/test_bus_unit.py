@@ -151,3 +151,16 @@ def test_inbox_does_not_wait_for_a_dead_agent() -> None:
     inbox.offer(keys.command(RUN, "a0"), command(2))
     got, took = timed_wait(inbox, 30.0, then=lambda: inbox.set_alive("a1", False), after=0.3)
     assert list(got) == [0] and 0.3 <= took < 0.3 + AT_ONCE
+
+
+def test_the_tick_of_a_state_is_read_from_its_first_entries() -> None:
+    from tether_bus.codec import pack, tick_of_state
+
+    links = [[i, i + 1] for i in range(5000)]  # a state of a large run with messages
+    assert tick_of_state(pack({"kind": "state", "tick": 42, "t": 4.2, "links": links})) == 42
+    assert tick_of_state(pack({"tick": 7, "kind": "state"})) == 7
+    assert tick_of_state(pack({"t": 0.1, "links": links, "kind": "state", "tick": 9})) == 9
+    for bad in ({"kind": "event", "tick": 3}, {"kind": "state", "tick": -1},
+                {"kind": "state", "tick": True}, {"kind": "state"}, [1, 2]):
+        assert tick_of_state(pack(bad)) is None
+    assert tick_of_state(b"\xc1 not msgpack") is None

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -54,6 +54,16 @@ def sensor_of(n: int, workspace: float = 40.0, radius: float = 2.0,
 def test_arrays_pack_as_their_lists(a: np.ndarray) -> None:
     message = {"kind": "x", "a": a, "n": 3, "ids": ["a0"]}
     assert pack_arrays(message) == pack({**message, "a": a.tolist()})
+
+
+@settings(max_examples=200)
+@given(hnp.arrays(np.int64, hnp.array_shapes(min_dims=2, max_dims=2, min_side=0, max_side=40),
+                  elements=st.sampled_from([0, 1, 127, 128, 255, 256, 65_535, 65_536,
+                                            2**32 - 1, 2**32, -1, -129])))
+def test_index_arrays_pack_as_their_lists(a: np.ndarray) -> None:
+    """A state's message links (pairs of agent indices): every msgpack int form, at its
+    edges, and what the fast path leaves to msgpack (negatives, 2**32 and more)."""
+    assert pack_arrays({"links": a}) == pack({"links": a.tolist()})
 
 
 def test_long_arrays_and_maps_pack_as_their_lists() -> None:

@@ -32,12 +32,19 @@ def pack(message: Any) -> bytes:
 
 def pack_arrays(message: dict[str, Any]) -> bytes:
     """:func:`pack` of ``message`` with its numpy values as lists, the same bytes, but the
-    1-D and 2-D float arrays written straight from their memory: no Python float per
-    value (a 10,000-agent state holds 50,000 of them)."""
+    1-D and 2-D float arrays and the 2-D arrays of non-negative integers (a state's
+    message links) written straight from their memory: no Python number per value (a
+    10,000-agent state holds 50,000 floats, a 1000-agent one with messages 40,000 link
+    ends)."""
     parts = [_header(len(message), 0x80, b"\xde", b"\xdf")]
     for key, value in message.items():
         parts.append(pack(key))
-        parts.append(_float_array(value) if isinstance(value, np.ndarray) else pack(value))
+        if not isinstance(value, np.ndarray):
+            parts.append(pack(value))
+        elif value.dtype.kind in "iu":
+            parts.append(_index_array(value))
+        else:
+            parts.append(_float_array(value))
     return b"".join(parts)
 
 
@@ -50,6 +57,32 @@ def _header(n: int, fix: int, two: bytes, four: bytes) -> bytes:
 
 def _array_header(n: int) -> bytes:
     return _header(n, 0x90, b"\xdc", b"\xdd")
+
+
+def _index_array(a: np.ndarray) -> bytes:
+    """msgpack of ``a.tolist()`` for a 2-D array of integers in [0, 2**32): each row a
+    fixarray, each value in msgpack's shortest form (fixint, uint 8, 16 or 32)."""
+    if a.ndim != 2 or not 0 < a.shape[1] < 16 or not len(a) or a.min() < 0 \
+            or a.max() >= 1 << 32:
+        return pack(a.tolist())
+    rows, width = a.shape
+    v = a.astype(np.uint32)  # native for the comparisons, big-endian for the bytes
+    over_8, over_16 = v >= 256, v >= 1 << 16
+    cells = np.empty((rows, width, 5), dtype=np.uint8)
+    cells[:, :, 1:] = v.astype(">u4").reshape(rows, width, 1).view(np.uint8)
+    cells[:, :, 0] = 0xCC + over_8 + over_16  # uint 8, 16, 32: 0xcc, 0xcd, 0xce
+    keep = np.empty((rows, width, 5), dtype=bool)
+    keep[:, :, 0] = v >= 128
+    keep[:, :, 1] = keep[:, :, 2] = over_16
+    keep[:, :, 3] = over_8
+    keep[:, :, 4] = True
+    full = np.empty((rows, 1 + 5 * width), dtype=np.uint8)
+    full[:, 0] = 0x90 | width
+    full[:, 1:] = cells.reshape(rows, 5 * width)
+    mask = np.empty((rows, 1 + 5 * width), dtype=bool)
+    mask[:, 0] = True
+    mask[:, 1:] = keep.reshape(rows, 5 * width)
+    return _array_header(rows) + full[mask].tobytes()
 
 
 def _float_array(a: np.ndarray) -> bytes:
@@ -99,9 +132,24 @@ def decode(payload: bytes, model: type[M]) -> M:
 
 def tick_of_state(payload: bytes) -> int | None:
     """Just the tick of a StateMsg payload (None if it is not one): for those that only
-    follow the clock, and would otherwise validate every pose of every tick."""
-    d = unpack(payload)
-    tick = d.get("tick") if type(d) is dict and d.get("kind") == "state" else None
+    follow the clock, and would otherwise decode every pose (and every message link) of
+    every tick. The world writes ``kind`` and ``tick`` first, so only the map's first
+    entries are read; a state written otherwise is decoded whole."""
+    if len(payload) > MAX_PAYLOAD:
+        return None
+    try:
+        head = msgpack.Unpacker(raw=False, strict_map_key=True)
+        head.feed(payload[:64])
+        fields = {}
+        for _ in range(min(2, head.read_map_header())):
+            key = head.unpack()
+            fields[key] = head.unpack()
+    except Exception:  # not a map, or its first entries are not within 64 bytes
+        fields = {}
+    if "kind" not in fields or "tick" not in fields:
+        d = unpack(payload)
+        fields = d if type(d) is dict else {}
+    tick = fields.get("tick") if fields.get("kind") == "state" else None
     return tick if type(tick) is int and 0 <= tick <= MAX_TICK else None
 
 

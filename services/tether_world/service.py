@@ -69,7 +69,7 @@ def _state_fields(sim: Simulation) -> dict[str, Any]:
         "metrics": metrics,
     }
     if sim.links is not None:
-        fields["links"] = np.stack(sim.links, axis=1).tolist()
+        fields["links"] = np.stack(sim.links, axis=1)
     return fields
 
 
