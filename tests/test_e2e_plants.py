@@ -64,3 +64,32 @@ def test_a_team_of_plants_runs_distributed_as_in_process(fmus: Fmus, tmp_path: P
     if not flags:
         replayed = tether("replay", str(out), "--agent", "d0,u0,f0,s0", timeout=120)
         assert replayed.returncode == 0, replayed.stdout + replayed.stderr
+
+
+@pytest.mark.parametrize("flags", [(), ("--inprocess",)], ids=["live", "offline"])
+def test_the_recording_draws_each_double_integrators_velocity(
+        tmp_path: Path, flags: tuple[str, ...]) -> None:
+    """world/map/agents/velocity: an arrow per agent and tick, the plant's (vx, vy) as in
+    trajectory.npz, from the live states (StateMsg.own) and from a finished run."""
+    import yaml
+    from rerun.chunk import RrdReader
+
+    from runkit import ROOT
+
+    doc = yaml.safe_load((ROOT / "scenarios" / "double_integrator_formation.yaml").read_text())
+    doc["time"]["duration"] = 0.5
+    out = run_document(doc, tmp_path, *flags)
+    state = np.load(out / "trajectory.npz")["state"]  # x, y, theta, vx, vy
+    got: dict[int, np.ndarray] = {}
+    for chunk in RrdReader(str(out / "recording.rrd")).stream():
+        if chunk.entity_path != "/world/map/agents/velocity" or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        vectors = next(c for c in batch.column_names if c.endswith("vectors"))
+        for tick, v in zip(batch.column("tick").to_pylist(), batch.column(vectors).to_pylist(),
+                           strict=True):
+            got[tick] = np.array(v, dtype=np.float32)
+    assert sorted(got) == list(range(len(state)))
+    for k, v in got.items():
+        assert v.tolist() == state[k, :, 3:5].astype(np.float32).tolist(), k
+    assert np.abs(state[-1, :, 3:5] - state[0, :, 3:5]).max() > 0  # they change

@@ -190,6 +190,15 @@ class StateMsg(BaseModel):
         default_factory=list, max_length=10_000_000,
         description="The neighbour messages in the readings of state k, as [sender, "
         "recipient] scenario indices (absent when there are none).")
+    own_names: list[str] = Field(
+        default_factory=list, max_length=64,
+        description="The names of the columns of own: the plants' state beyond x, y, "
+        "theta (absent when no plant has any).")
+    own: list[list[Annotated[float, Field(allow_inf_nan=True)]]] = Field(
+        default_factory=list, max_length=10_000_000,
+        description="Per agent, its plant's own state in the columns own_names (NaN where "
+        "its plant has no such state): a double integrator's vx, vy, for the viewers' "
+        "velocity arrows (absent when no plant has any).")
 
 
 class EventMsg(BaseModel):

@@ -31,6 +31,7 @@ from tether_recorder.scene import (
     METRIC_KEYS,
     SENSING,
     SERIES,
+    VELOCITY,
     Scene,
     circles,
 )
@@ -75,7 +76,8 @@ class Frame:
     t: float
     points: dict[str, np.ndarray] = field(default_factory=dict)  # (K, 2)
     strips: dict[str, np.ndarray] = field(default_factory=dict)  # (E, K, 2)
-    arrows: tuple[np.ndarray, np.ndarray] | None = None  # heading: origins, vectors
+    # arrows by entity name (agents/heading, agents/velocity): origins, vectors
+    arrows: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     series: dict[str, float] = field(default_factory=dict)  # entity path -> value
     phi: np.ndarray | None = None
 
@@ -116,6 +118,9 @@ class FrameLogger:
         if scene.unicycle.any():
             rec.log(f"{MAP}/agents/heading", rr.Arrows2D.from_fields(
                 radii=0.025, colors=colors[scene.unicycle], draw_order=31.0), static=True)
+        if scene.velocity is not None and scene.velocity.any():
+            rec.log(f"{MAP}/agents/velocity", rr.Arrows2D.from_fields(
+                radii=0.02, colors=VELOCITY, draw_order=32.0), static=True)
         rec.log(f"{MAP}/sensing", rr.LineStrips2D.from_fields(
             radii=0.008, colors=SENSING, draw_order=1.0), static=True)
         rec.log(f"{MAP}/trails", rr.LineStrips2D.from_fields(
@@ -167,7 +172,11 @@ class FrameLogger:
             u = scene.unicycle
             length = 0.35 * scene.sensing_radius
             vectors = length * np.stack([np.cos(pose[u, 2]), np.sin(pose[u, 2])], axis=1)
-            frame.arrows = (pos32[u], vectors.astype(np.float32))
+            frame.arrows["agents/heading"] = (pos32[u], vectors.astype(np.float32))
+        velocity = self._velocity(msg)
+        if velocity is not None:
+            v = scene.velocity
+            frame.arrows["agents/velocity"] = (pos32[v], velocity.astype(np.float32))
         if msg.tick % self.trail_every == 0 or msg.tick >= scene.ticks or not len(self.trail):
             frame.strips["trails"] = self._trails(pos32)
         self._graph(frame, pos)
@@ -188,6 +197,18 @@ class FrameLogger:
         if msg.phi:  # empty at tick 0: no command has been applied yet
             frame.phi = np.asarray(msg.phi, dtype=np.float64)
         return frame
+
+    def _velocity(self, msg: StateMsg) -> np.ndarray | None:
+        """(V, 2): the velocity of each agent whose plant has one, as the distance it
+        covers in a second; None if the state carries none."""
+        v = self.scene.velocity
+        if v is None or not v.any() or not msg.own \
+                or not {"vx", "vy"} <= set(msg.own_names):
+            return None
+        own = np.asarray(msg.own, dtype=np.float64).reshape(self.scene.n, -1)
+        columns = [msg.own_names.index("vx"), msg.own_names.index("vy")]
+        velocity: np.ndarray = own[v][:, columns]
+        return velocity
 
     def _trails(self, pos32: np.ndarray) -> np.ndarray:
         """Sampled past positions of each agent up to now: (N, samples, 2) strips."""
@@ -222,9 +243,8 @@ class FrameLogger:
             rec.log(f"{MAP}/{name}", rr.Points2D(positions))
         for name, strips in f.strips.items():
             rec.log(f"{MAP}/{name}", rr.LineStrips2D(strips_arrow(strips)))
-        if f.arrows is not None:
-            rec.log(f"{MAP}/agents/heading", rr.Arrows2D(origins=f.arrows[0],
-                                                          vectors=f.arrows[1]))
+        for name, (origins, vectors) in f.arrows.items():
+            rec.log(f"{MAP}/{name}", rr.Arrows2D(origins=origins, vectors=vectors))
         for path, value in f.series.items():
             rec.log(path, rr.Scalars(value))
         if f.phi is not None:
@@ -249,10 +269,11 @@ class FrameLogger:
             data = [f.strips[name] for f in having]
             send(f"{MAP}/{name}", having, rr.LineStrips2D.columns(
                 strips=strips_arrow(*data)).partition([len(d) for d in data]))
-        if frames[0].arrows is not None:
-            origins = [f.arrows[0] for f in frames if f.arrows is not None]
-            vectors = [f.arrows[1] for f in frames if f.arrows is not None]
-            send(f"{MAP}/agents/heading", frames, rr.Arrows2D.columns(
+        for name in dict.fromkeys(n for f in frames for n in f.arrows):
+            having = [f for f in frames if name in f.arrows]
+            origins = [f.arrows[name][0] for f in having]
+            vectors = [f.arrows[name][1] for f in having]
+            send(f"{MAP}/{name}", having, rr.Arrows2D.columns(
                 origins=np.concatenate(origins), vectors=np.concatenate(vectors)).partition(
                 [len(o) for o in origins]))
         for path, _, _ in SERIES:

@@ -39,6 +39,8 @@ class RecordedStates:
         self.ids = list(run.agent_ids)
         self.columns = {k: v.tolist() for k, v in run.series.items()}
         self.delivered = read_messages(run.path).deliveries
+        self.own_names = list(run.state_names[3:])
+        self.own = run.state[:, :, 3:] if self.own_names else None
 
     def state(self, k: int) -> StateMsg:
         run = self.run
@@ -49,7 +51,9 @@ class RecordedStates:
             tick=k, t=float(run.t[k]), agent_ids=self.ids, pose=run.pose[k].tolist(),
             control=run.control[k - 1].tolist() if k else [],
             phi=run.phi[k - 1].tolist() if k else [], metrics=metrics,
-            links=list(zip(sender, recipient, strict=True)))
+            links=list(zip(sender, recipient, strict=True)),
+            own_names=self.own_names if self.own is not None else [],
+            own=self.own[k].tolist() if self.own is not None else [])
 
 
 def recorded_events(run: StoredRun) -> Iterator[EventMsg]:

@@ -58,6 +58,8 @@ class Scene:
     informed: np.ndarray  # (N,) bool
     unicycle: np.ndarray  # (N,) bool
     starts: np.ndarray  # (N, 2) start positions
+    # agents whose plant has a velocity (own state vx and vy: a double integrator's)
+    velocity: np.ndarray | None = None  # (N,) bool
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> Scene:
@@ -98,6 +100,8 @@ class Scene:
             unicycle=np.array([scenario.plant(i).heading for i in range(len(scenario.agents))],
                               dtype=bool),
             starts=scenario.starts_array()[:, :2],
+            velocity=np.array([{"vx", "vy"} <= set(scenario.plant(i).own)
+                               for i in range(len(scenario.agents))], dtype=bool),
         )
 
     @property
@@ -199,3 +203,5 @@ def _palette(n: int) -> np.ndarray:
         (199, 199, 199), (188, 189, 34), (219, 219, 141), (23, 190, 207), (158, 218, 229),
     ], dtype=np.uint8)
     return tab20[np.arange(n) % len(tab20)]
+# A plant's velocity (a double integrator's vx, vy), drawn from each agent: 1 s of travel.
+VELOCITY = (23, 190, 207)

@@ -70,6 +70,9 @@ def _state_fields(sim: Simulation) -> dict[str, Any]:
     }
     if sim.links is not None:
         fields["links"] = np.stack(sim.links, axis=1)
+    if sim.has_own:  # the plants' own state (velocities), for the viewers
+        fields["own_names"] = list(sim.state_names[3:])
+        fields["own"] = np.ascontiguousarray(sim.state[:, 3:])
     return fields
 
 
