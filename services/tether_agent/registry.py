@@ -12,7 +12,6 @@ must be made for the agent's dynamics (and task, if it names one).
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from pydantic import BaseModel, ValidationError
 
 from tether_agent.api import Controller
 from tether_core.errors import Problem, ScenarioInvalid
+from tether_core.plugins import import_class
 
 if TYPE_CHECKING:
     from tether_schemas.scenario import ControllerSpec, Scenario
@@ -57,26 +57,11 @@ def load_class(use: str) -> type[Controller[Any]]:
                           "nor an import path package.module:ClassName; names come from "
                           "installed packages (Tether's examples: pip install -e "
                           "examples/controllers)")
-    module_name, _, attr = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        top = (exc.name or module_name).split(".")[0]
-        raise LookupError(
-            f"cannot import {module_name!r} for {use!r}: no module named {exc.name!r}. Tether "
-            f"imports controllers as Python does, from the installed packages and PYTHONPATH "
-            f"(not from the scenario's folder): install the package that holds {top!r} "
-            f"(pip install -e DIR), or put the folder that holds {top}/ on PYTHONPATH "
-            f"(PYTHONPATH=DIR tether run ...)") from None
-    except Exception as exc:  # users' modules may raise anything on import
-        raise LookupError(f"cannot import {module_name!r} for {use!r}: "
-                          f"{type(exc).__name__}: {exc}") from None
-    cls = getattr(module, attr, None)
-    if cls is None:
-        raise LookupError(f"module {module_name!r} has no {attr!r}")
-    if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise LookupError(f"{target} is not a subclass of tether.Controller")
-    return cls
+    return import_class(use, target, Controller, (
+        "Tether imports controllers as Python does, from the installed packages and "
+        "PYTHONPATH (not from the scenario's folder): install the package that holds "
+        "{top!r} (pip install -e DIR), or put the folder that holds {top}/ on PYTHONPATH "
+        "(PYTHONPATH=DIR tether run ...)"))
 
 
 def load_checked(path: str | Path, resources: bool = False) -> tuple[Scenario, list[Choice]]:

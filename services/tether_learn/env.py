@@ -40,7 +40,7 @@ from tether_orchestrator.sweep import seeded_variant
 from tether_schemas.loading import parse_scenario, read_document
 from tether_schemas.scenario import Scenario
 from tether_world.faults import Readings, TickFaults
-from tether_world.lockstep import Answers, LockStep
+from tether_world.lockstep import Answers, LockStep, SameProcessAgents
 from tether_world.simulation import Event, Simulation
 
 try:
@@ -55,11 +55,12 @@ MAX_SEED = 2**32 - 1
 DEFAULT_TERMINATIONS = ("contact", "disconnected")
 
 
-class EnvAgents:
+class EnvAgents(SameProcessAgents):
     """The environment's side of the lock-step loop (a tether_world.lockstep.Agents): the
     commands of a tick are the (clipped) actions that ``step`` was given."""
 
     def __init__(self, scenario: Scenario, action: Action) -> None:
+        super().__init__()
         self.n = len(scenario.agents)
         self.action = action
         self.limit = scenario.network.max_message_bytes
@@ -67,8 +68,6 @@ class EnvAgents:
         self.faults = TickFaults()
         self.actions = np.zeros((self.n, action.size))
         self.tick = 0
-        self._failed: dict[int, tuple[str, str]] = {}
-        self._mail: tuple[dict[int, bytes], dict[int, str]] = ({}, {})
 
     def send(self, readings: Readings, faults: TickFaults) -> None:
         self.readings, self.faults = readings, faults
@@ -101,20 +100,6 @@ class EnvAgents:
                     errors[k] = str(exc)
         return sent, errors
 
-    def stop_reason(self) -> str | None:
-        return None
-
-    def notes(self, tick: int, t: float) -> list[Event]:
-        return []
-
-    def dead(self) -> set[int]:
-        return set()
-
-    def failed(self) -> dict[int, tuple[str, str]]:
-        return self._failed
-
-    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
-        return self._mail
 
 
 class Episode:

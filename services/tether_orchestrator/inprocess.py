@@ -15,7 +15,7 @@ from tether_agent.team import Failure, Replies, Team, commands_by_agent
 from tether_core.controllers import Command
 from tether_core.reading import BatchReading, SensorReading
 from tether_world.faults import Readings, TickFaults
-from tether_world.lockstep import Answers, LockStep
+from tether_world.lockstep import Answers, LockStep, SameProcessAgents
 from tether_world.rundir import RunDirectory
 from tether_world.simulation import Event, RunOutcome, Simulation
 
@@ -25,16 +25,15 @@ if TYPE_CHECKING:
 Progress = Callable[[int, int, str], None]  # (tick, ticks, note)
 
 
-class LocalAgents:
+class LocalAgents(SameProcessAgents):
     """Every agent's controller, called here (a lockstep.Agents): all agents at once
     through their classes' ``step_batch`` when every agent gets its plain reading,
     otherwise one agent after the other. Both give the same bits."""
 
     def __init__(self, scenario: Scenario) -> None:
+        super().__init__()
         self.team = Team(scenario, range(len(scenario.agent_ids)))
         self.readings: Readings = []
-        self._failed: dict[int, tuple[str, str]] = {}
-        self._mail: tuple[dict[int, bytes], dict[int, str]] = ({}, {})
 
     def send(self, readings: Readings, faults: TickFaults) -> None:
         self.readings = readings
@@ -73,20 +72,6 @@ class LocalAgents:
                     failed[k] = got
         return Replies(out, failed)
 
-    def stop_reason(self) -> str | None:
-        return None
-
-    def notes(self, tick: int, t: float) -> list[Event]:
-        return []
-
-    def dead(self) -> set[int]:
-        return set()
-
-    def failed(self) -> dict[int, tuple[str, str]]:
-        return self._failed
-
-    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
-        return self._mail
 
 
 def run_inprocess(

@@ -12,7 +12,6 @@ given, and placement draws it) and what its own state is called.
 from __future__ import annotations
 
 import functools
-import importlib
 import json
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
@@ -21,6 +20,7 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from tether_core.plants import BUILT_IN, INTEGRATORS, Bounds, Dynamics
+from tether_core.plugins import import_class
 
 GROUP = "tether.dynamics"
 # The plants every Tether has, whatever is installed (pyproject.toml registers them too).
@@ -92,24 +92,9 @@ def load_class(use: str) -> type[Dynamics[Any]]:
         known = ", ".join(sorted(names))
         raise LookupError(f"{use!r} is not an installed plant (installed: {known}) nor an "
                           "import path package.module:ClassName")
-    module_name, _, attr = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        top = (exc.name or module_name).split(".")[0]
-        raise LookupError(
-            f"cannot import {module_name!r} for {use!r}: no module named {exc.name!r}. Tether "
-            f"imports plants as Python does, from the installed packages and PYTHONPATH: "
-            f"install the package that holds {top!r} (pip install -e DIR)") from None
-    except Exception as exc:  # users' modules may raise anything on import
-        raise LookupError(f"cannot import {module_name!r} for {use!r}: "
-                          f"{type(exc).__name__}: {exc}") from None
-    cls = getattr(module, attr, None)
-    if cls is None:
-        raise LookupError(f"module {module_name!r} has no {attr!r}")
-    if not (isinstance(cls, type) and issubclass(cls, Dynamics)):
-        raise LookupError(f"{target} is not a subclass of tether.Dynamics")
-    return cls
+    return import_class(use, target, Dynamics, (
+        "Tether imports plants as Python does, from the installed packages and PYTHONPATH: "
+        "install the package that holds {top!r} (pip install -e DIR)"))
 
 
 def make_plant(use: str, params: dict[str, Any], integrator: str | None,

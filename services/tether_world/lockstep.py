@@ -71,6 +71,31 @@ class Agents(Protocol):
         why some agents' messages were not sent."""
 
 
+class SameProcessAgents:
+    """What :class:`Agents` in the world's own process share (the in-process runner's, the
+    learning environment's): nobody asks to stop, nothing is noted, nobody dies; the
+    subclass sends, gathers, and sets the tick's ``_failed`` and ``_mail``."""
+
+    def __init__(self) -> None:
+        self._failed: dict[int, tuple[str, str]] = {}
+        self._mail: tuple[dict[int, bytes], dict[int, str]] = ({}, {})
+
+    def stop_reason(self) -> str | None:
+        return None
+
+    def notes(self, tick: int, t: float) -> list[Event]:
+        return []
+
+    def dead(self) -> set[int]:
+        return set()
+
+    def failed(self) -> dict[int, tuple[str, str]]:
+        return self._failed
+
+    def messages(self) -> tuple[dict[int, bytes], dict[int, str]]:
+        return self._mail
+
+
 class Pacer:
     """With realtime r > 0, keeps simulated time at r times wall-clock time."""
 
